@@ -1,0 +1,232 @@
+"""The plugin contract: what a system and a cost provide, and the checks run when one is loaded.
+
+A *system* is the discrete dynamics x_next = f(x, u) with its dimensions, time step, horizon, sampling
+box, normalization and evaluation regions. A *cost* gives the running cost l(x, u) and the terminal
+cost l_T(x) for a given system. Both are CasADi functions: the same function serves trajectory
+optimization, rollouts, the DDP backward pass and the actor's gradient, so there is one source of truth.
+
+Plugins hand the framework a :class:`SystemPlugin` or :class:`CostPlugin`: a name, the options it
+accepts (with their defaults, which also fix the option types) and a ``build`` function. Options come
+from the ``system:`` or ``cost:`` section of the YAML configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+
+class PluginOptionError(ValueError):
+    """An option value a plugin's ``build`` refuses; ``key`` is the option path inside the section."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(message)
+        self.key = key
+        self.message = message
+
+
+class PluginContractError(Exception):
+    """A plugin that does not honour the contract (wrong shapes, non-finite values, missing pieces)."""
+
+
+@dataclass(frozen=True)
+class Region:
+    """A grid of initial states: a box over two (or one) state coordinates, meshed evenly.
+
+    Components not on the axes are fixed (``fixed``, default 0) or drawn uniformly from ``sampled``
+    ranges with a generator seeded by ``seed``, so every run and checkpoint sees the same draw.
+    """
+
+    name: str
+    axes: tuple[str, ...]
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+    mesh: float
+    fixed: Mapping[str, float] = field(default_factory=dict)
+    sampled: Mapping[str, tuple[float, float]] = field(default_factory=dict)
+    seed: int = 0
+    t0: float = 0.0
+
+    def axis_values(self, mesh: float | None = None) -> list[np.ndarray]:
+        """Grid coordinates along each axis (inclusive of both ends)."""
+        step = self.mesh if mesh is None else mesh
+        values = []
+        for lo, hi in zip(self.low, self.high, strict=True):
+            count = math.floor((hi - lo) / step + 1e-9) + 1
+            values.append(lo + step * np.arange(count))
+        return values
+
+    def initial_states(
+        self,
+        state_names: tuple[str, ...],
+        mesh: float | None = None,
+        fix: Mapping[str, float] | None = None,
+    ) -> np.ndarray:
+        """All grid initial states, shape (points, n); the first axis varies slowest."""
+        axes = self.axis_values(mesh)
+        grids = np.meshgrid(*axes, indexing="ij")
+        points = grids[0].size
+        states = np.zeros((points, len(state_names)))
+        for name, value in self.fixed.items():
+            states[:, state_names.index(name)] = value
+        rng = np.random.default_rng(self.seed)
+        for name, (lo, hi) in self.sampled.items():
+            states[:, state_names.index(name)] = rng.uniform(lo, hi, size=points)
+        for name, grid in zip(self.axes, grids, strict=True):
+            states[:, state_names.index(name)] = grid.ravel()
+        for name, value in (fix or {}).items():
+            states[:, state_names.index(name)] = value
+        return states
+
+
+@dataclass(frozen=True)
+class System:
+    """Discrete-time dynamics and everything the algorithm needs to know about the state space."""
+
+    name: str
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    dt: float
+    horizon: int
+    dynamics: ca.Function
+    end_effector: ca.Function
+    sampling_low: np.ndarray
+    sampling_high: np.ndarray
+    state_scale: np.ndarray
+    control_max: np.ndarray
+    regions: Mapping[str, Region] = field(default_factory=dict)
+    evaluation_states: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        """State dimension (without time)."""
+        return len(self.state_names)
+
+    @property
+    def m(self) -> int:
+        """Control dimension."""
+        return len(self.control_names)
+
+
+@dataclass(frozen=True)
+class Cost:
+    """Running cost l(x, u) and terminal cost l_T(x) as CasADi functions of the system's state."""
+
+    name: str
+    running: ca.Function
+    terminal: ca.Function
+    draw: Callable[[Any], None] | None = None
+    landscape: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class SystemPlugin:
+    """What a plugin registers for a system: a name, its options with defaults, and a builder."""
+
+    name: str
+    description: str
+    options: Mapping[str, Any]
+    build: Callable[[Mapping[str, Any]], System]
+
+
+@dataclass(frozen=True)
+class CostPlugin:
+    """What a plugin registers for a cost: a name, its options with defaults, and a builder."""
+
+    name: str
+    description: str
+    options: Mapping[str, Any]
+    build: Callable[[System, Mapping[str, Any]], Cost]
+
+
+def _function_shape_check(fn: Any, label: str, inputs: list[int], outputs: list[int]) -> None:
+    if not isinstance(fn, ca.Function):
+        raise PluginContractError(f"{label} must be a casadi.Function, got {type(fn).__name__}")
+    if fn.n_in() != len(inputs) or fn.n_out() != len(outputs):
+        raise PluginContractError(
+            f"{label} must take {len(inputs)} input(s) and return {len(outputs)} output(s), "
+            f"got {fn.n_in()} and {fn.n_out()}"
+        )
+    for i, size in enumerate(inputs):
+        if fn.size_in(i) != (size, 1):
+            raise PluginContractError(f"{label} input {i} must have shape ({size}, 1), got {fn.size_in(i)}")
+    for i, size in enumerate(outputs):
+        if fn.size_out(i) != (size, 1):
+            raise PluginContractError(f"{label} output {i} must have shape ({size}, 1), got {fn.size_out(i)}")
+
+
+def _vector(value: Any, size: int, label: str) -> np.ndarray:
+    array = np.asarray(value, dtype=float)
+    if array.shape != (size,):
+        raise PluginContractError(f"{label} must have shape ({size},), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise PluginContractError(f"{label} must be finite, got {array.tolist()}")
+    return array
+
+
+def validate_system(system: Any) -> System:
+    """Check a built system against the contract; raise PluginContractError naming the problem."""
+    if not isinstance(system, System):
+        raise PluginContractError(
+            f"build() must return cacto_cli.contracts.System, got {type(system).__name__}"
+        )
+    n, m = system.n, system.m
+    if n == 0 or m == 0:
+        raise PluginContractError("state_names and control_names must not be empty")
+    if not (isinstance(system.dt, (int, float)) and system.dt > 0 and math.isfinite(system.dt)):
+        raise PluginContractError(f"dt must be a positive number, got {system.dt!r}")
+    if not (isinstance(system.horizon, int) and system.horizon >= 2):
+        raise PluginContractError(f"horizon must be an integer >= 2, got {system.horizon!r}")
+    _function_shape_check(system.dynamics, "dynamics", [n, m], [n])
+    _function_shape_check(system.end_effector, "end_effector", [n], [2])
+    low = _vector(system.sampling_low, n, "sampling_low")
+    high = _vector(system.sampling_high, n, "sampling_high")
+    if np.any(low > high):
+        raise PluginContractError("sampling_low must not exceed sampling_high")
+    if np.any(_vector(system.state_scale, n, "state_scale") <= 0):
+        raise PluginContractError("state_scale must be positive")
+    if np.any(_vector(system.control_max, m, "control_max") <= 0):
+        raise PluginContractError("control_max must be positive")
+    x = 0.5 * (low + high)
+    u = 0.5 * system.control_max
+    x_next = np.asarray(system.dynamics(x, u)).ravel()
+    if not np.all(np.isfinite(x_next)):
+        raise PluginContractError(f"dynamics is not finite at the sample point x={x.tolist()}")
+    for region in system.regions.values():
+        validate_region(region, system.state_names)
+    if system.evaluation_states is not None:
+        states = np.asarray(system.evaluation_states, dtype=float)
+        if states.ndim != 2 or states.shape[1] != n:
+            raise PluginContractError(f"evaluation_states must have shape (k, {n}), got {states.shape}")
+    return system
+
+
+def validate_region(region: Region, state_names: tuple[str, ...]) -> None:
+    """Check that a region refers to existing state components and has a positive mesh."""
+    names = [*region.axes, *region.fixed, *region.sampled]
+    for name in names:
+        if name not in state_names:
+            raise PluginContractError(f"region {region.name!r} names unknown state {name!r}")
+    if not (len(region.axes) == len(region.low) == len(region.high)) or not 1 <= len(region.axes) <= 2:
+        raise PluginContractError(f"region {region.name!r} must have one or two axes with low and high")
+    if region.mesh <= 0:
+        raise PluginContractError(f"region {region.name!r} needs a positive mesh")
+
+
+def validate_cost(cost: Any, system: System) -> Cost:
+    """Check a built cost for a system; raise PluginContractError naming the problem."""
+    if not isinstance(cost, Cost):
+        raise PluginContractError(f"build() must return cacto_cli.contracts.Cost, got {type(cost).__name__}")
+    _function_shape_check(cost.running, "running cost", [system.n, system.m], [1])
+    _function_shape_check(cost.terminal, "terminal cost", [system.n], [1])
+    x = 0.5 * (system.sampling_low + system.sampling_high)
+    u = 0.5 * system.control_max
+    for label, value in (("running cost", cost.running(x, u)), ("terminal cost", cost.terminal(x))):
+        if not np.all(np.isfinite(np.asarray(value))):
+            raise PluginContractError(f"{label} is not finite at the sample point x={x.tolist()}")
+    return cost

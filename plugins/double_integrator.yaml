@@ -1,0 +1,50 @@
+# CACTO-SL on the planar double integrator (point mass from urdf/point_mass.urdf), reach-avoid task.
+# Defaults of the reference implementation; every key not listed here takes its default.
+system:
+  name: double_integrator
+  dt: 0.05
+  horizon: 200                 # T: 10 s episodes
+  sampling_low: [-15.0, -15.0, -6.0, -6.0]
+  sampling_high: [15.0, 15.0, 6.0, 6.0]
+  control_max: [2.0, 2.0]
+cost:
+  name: reach_avoid
+  goal: [-7.0, 0.0]
+  obstacles:
+    - {center: [-2.0, 0.0], a: 6.0, b: 10.0}
+    - {center: [3.0, 4.0], a: 12.0, b: 4.0}
+    - {center: [3.0, -4.0], a: 12.0, b: 4.0}
+  w_d: 100.0
+  w_p: 5.0e+5
+  w_ob: 5.0e+6
+  w_u: 10.0
+  alpha: 50.0
+  alpha2: 5.0
+  c: 0.1
+  c_prime: 0.1
+  scale: 1.0e-5
+to:
+  solver: ipopt
+  tol: 1.0e-6
+  max_iter: 1000
+training:
+  e_update: 200
+  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 16000]
+  max_updates: 50000
+  batch_size: 128
+  buffer_size: 65536
+  lr_critic: 5.0e-4
+  lr_actor: 1.0e-3
+  tau: 1.0e-3
+  td_steps: 50
+  k_s: 1000.0                  # 0 is plain CACTO
+  reg_l1: 1.0e-2
+  reg_l2: 1.0e-2
+  checkpoint_every: 5000
+networks:
+  critic_type: sine
+  critic_hidden: [64, 64, 128, 128]
+  omega0: 30.0
+  actor_hidden: [256, 256]
+executor:
+  workers: 2

@@ -1,0 +1,44 @@
+# CACTO-SL on the Dubins car (state x, y, theta, v, a; controls heading rate and jerk), reach-avoid.
+system:
+  name: dubins
+  dt: 0.05
+  horizon: 500                 # T: 25 s episodes
+  sampling_low: [-15.0, -15.0, -3.141592653589793, -10.0, -3.0]
+  sampling_high: [15.0, 15.0, 3.141592653589793, 10.0, 3.0]
+  control_max: [2.0, 1.0]
+cost:
+  name: reach_avoid
+  goal: [-7.0, 0.0]
+  obstacles:
+    - {center: [-2.0, 0.0], a: 6.0, b: 10.0}
+    - {center: [3.0, 4.0], a: 12.0, b: 4.0}
+    - {center: [3.0, -4.0], a: 12.0, b: 4.0}
+  w_d: 100.0
+  w_p: 5.0e+5
+  w_ob: 5.0e+6
+  w_u: 10.0
+  alpha: 50.0
+  alpha2: 5.0
+  c: 0.1
+  c_prime: 0.1
+  scale: 1.0e-5
+to:
+  solver: ipopt
+  tol: 1.0e-6
+  max_iter: 1000
+training:
+  e_update: 250
+  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 16000, 19000, 22000, 25000, 28000, 31000, 34000, 37000]
+  max_updates: 200000
+  batch_size: 64
+  buffer_size: 65536
+  lr_critic: 5.0e-4
+  lr_actor: 1.0e-3
+  tau: 1.0e-3
+  td_steps: 125
+  k_s: 1000.0
+  reg_l1: 1.0e-2
+  reg_l2: 1.0e-2
+  checkpoint_every: 10000
+executor:
+  workers: 2

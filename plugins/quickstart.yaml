@@ -1,0 +1,22 @@
+# Fast preset (minutes on a laptop): the double integrator with a short horizon, few TO episodes and
+# few updates. For smoke tests and the quickstart; use double_integrator.yaml for real results.
+system:
+  name: double_integrator
+  horizon: 60
+cost:
+  name: reach_avoid
+to:
+  max_iter: 300
+training:
+  e_update: 20
+  updates_per_iteration: [100, 200]
+  max_updates: 300
+  batch_size: 64
+  buffer_size: 8192
+  td_steps: 10
+  checkpoint_every: 100
+networks:
+  critic_hidden: [32, 32, 64, 64]
+  actor_hidden: [64, 64]
+executor:
+  workers: 2

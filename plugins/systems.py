@@ -1,0 +1,249 @@
+"""Built-in systems: the 1-D toy, the 2-D single and double integrators, and the Dubins car."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cacto_cli import hookimpl
+from cacto_cli.contracts import PluginContractError, PluginOptionError, Region, System, SystemPlugin
+
+URDF_DIR = Path(__file__).parent / "urdf"
+
+# Evaluation initial states of `cacto evaluate` for the planar systems (positions; the rest zero).
+PLANAR_EVALUATION_POSITIONS = [
+    (2, 0), (10, 0), (10, -10), (10, 10), (-10, 10), (-10, -10), (12, 2), (12, -2), (15, 0),
+]  # fmt: skip
+
+
+def _float_list(options: Mapping[str, Any], key: str, size: int) -> np.ndarray:
+    value = np.asarray(options[key], dtype=float)
+    if value.shape != (size,):
+        raise PluginOptionError(key, f"must be a list of {size} numbers, got {options[key]!r}")
+    return value
+
+
+def _common(options: Mapping[str, Any], n: int, m: int) -> dict[str, Any]:
+    dt = float(options["dt"])
+    if not dt > 0:
+        raise PluginOptionError("dt", f"must be > 0, got {dt}")
+    horizon = options["horizon"]
+    if not isinstance(horizon, int) or horizon < 2:
+        raise PluginOptionError("horizon", f"must be an integer >= 2, got {horizon!r}")
+    low = _float_list(options, "sampling_low", n)
+    high = _float_list(options, "sampling_high", n)
+    if np.any(low >= high):
+        raise PluginOptionError("sampling_high", "must be greater than sampling_low in every component")
+    control_max = _float_list(options, "control_max", m)
+    if np.any(control_max <= 0):
+        raise PluginOptionError("control_max", "must be positive")
+    return {
+        "dt": dt,
+        "horizon": horizon,
+        "sampling_low": low,
+        "sampling_high": high,
+        # Normalization scales are the half-widths of the sampling box (time is scaled by T*dt).
+        "state_scale": np.maximum(np.abs(low), np.abs(high)),
+        "control_max": control_max,
+    }
+
+
+def _planar_regions(sampled: Mapping[str, tuple[float, float]] | None = None) -> dict[str, Region]:
+    sampled = dict(sampled or {})
+    return {
+        "hard": Region("hard", ("x", "y"), (0.0, -5.0), (15.0, 5.0), 1.0, sampled=sampled, seed=0),
+        "full": Region("full", ("x", "y"), (-15.0, -15.0), (15.0, 15.0), 1.0, sampled=sampled, seed=0),
+    }
+
+
+def _planar_evaluation_states(n: int) -> np.ndarray:
+    states = np.zeros((len(PLANAR_EVALUATION_POSITIONS), n))
+    states[:, :2] = PLANAR_EVALUATION_POSITIONS
+    return states
+
+
+def build_single_integrator_1d(options: Mapping[str, Any]) -> System:
+    """x_{t+1} = x_t + dt·u on a line; the paper's toy problem."""
+    common = _common(options, 1, 1)
+    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
+    dynamics = ca.Function("f", [x, u], [x + common["dt"] * u], ["x", "u"], ["x_next"])
+    end_effector = ca.Function("p", [x], [ca.vertcat(x[0], 0)], ["x"], ["p"])
+    lo, hi = float(common["sampling_low"][0]), float(common["sampling_high"][0])
+    regions = {"line": Region("line", ("x",), (lo,), (hi,), float(options["mesh"]))}
+    evaluation = np.linspace(lo, hi, 9).reshape(-1, 1)
+    return System(
+        name="single_integrator_1d",
+        state_names=("x",),
+        control_names=("u",),
+        dynamics=dynamics,
+        end_effector=end_effector,
+        regions=regions,
+        evaluation_states=evaluation,
+        **common,
+    )
+
+
+def build_single_integrator(options: Mapping[str, Any]) -> System:
+    """Planar single integrator: the position moves with the commanded velocity."""
+    common = _common(options, 2, 2)
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    dynamics = ca.Function("f", [x, u], [x + common["dt"] * u], ["x", "u"], ["x_next"])
+    end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
+    return System(
+        name="single_integrator",
+        state_names=("x", "y"),
+        control_names=("vx", "vy"),
+        dynamics=dynamics,
+        end_effector=end_effector,
+        regions=_planar_regions(),
+        evaluation_states=_planar_evaluation_states(2),
+        **common,
+    )
+
+
+def point_mass_acceleration_model(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Mass matrix M and bias b of a prismatic URDF so that ABA(q, v, tau) = M⁻¹(tau − b).
+
+    The PyPI Pinocchio wheel has no CasADi bindings, so the CasADi dynamics are built from the
+    Pinocchio model itself. For a chain of prismatic joints orthogonal to gravity M and b are
+    constant; that is verified here against ABA at random states and refused otherwise.
+    """
+    import pinocchio as pin
+
+    try:
+        model = pin.buildModelFromUrdf(str(urdf))
+    except Exception as exc:  # Pinocchio raises plain exceptions for unreadable files
+        raise PluginOptionError("urdf", f"cannot load {urdf}: {exc}") from exc
+    if model.nq != 2 or model.nv != 2:
+        raise PluginOptionError("urdf", f"{urdf} must have 2 degrees of freedom, has {model.nv}")
+    data = model.createData()
+    q0 = np.zeros(model.nq)
+    mass_matrix = pin.crba(model, data, q0).copy()
+    mass_matrix = np.triu(mass_matrix) + np.triu(mass_matrix, 1).T
+    bias = pin.rnea(model, data, q0, np.zeros(model.nv), np.zeros(model.nv)).copy()
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        q, v, tau = rng.uniform(-10, 10, 2), rng.uniform(-5, 5, 2), rng.uniform(-2, 2, 2)
+        expected = pin.aba(model, data, q, v, tau)
+        affine = np.linalg.solve(mass_matrix, tau - bias)
+        if not np.allclose(expected, affine, rtol=0, atol=1e-12):
+            raise PluginContractError(f"{urdf}: dynamics depend on the state (not a planar point mass)")
+    return mass_matrix, bias
+
+
+def build_double_integrator(options: Mapping[str, Any]) -> System:
+    """Planar point mass from the URDF, explicit Euler: q+ = q + dt·v, v+ = v + dt·a."""
+    common = _common(options, 4, 2)
+    urdf = Path(options["urdf"]) if options["urdf"] else URDF_DIR / "point_mass.urdf"
+    mass_matrix, bias = point_mass_acceleration_model(urdf)
+    dt = common["dt"]
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    q, v = x[0:2], x[2:4]
+    acceleration = ca.mtimes(ca.DM(np.linalg.inv(mass_matrix)), u - ca.DM(bias))
+    x_next = ca.vertcat(q + dt * v, v + dt * acceleration)
+    dynamics = ca.Function("f", [x, u], [x_next], ["x", "u"], ["x_next"])
+    end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
+    return System(
+        name="double_integrator",
+        state_names=("x", "y", "vx", "vy"),
+        control_names=("ax", "ay"),
+        dynamics=dynamics,
+        end_effector=end_effector,
+        regions=_planar_regions(),
+        evaluation_states=_planar_evaluation_states(4),
+        **common,
+    )
+
+
+def build_dubins(options: Mapping[str, Any]) -> System:
+    """The paper's car: heading rate and jerk as controls, second-order position update."""
+    common = _common(options, 5, 2)
+    dt = common["dt"]
+    x, u = ca.SX.sym("x", 5), ca.SX.sym("u", 2)
+    px, py, theta, v, a = x[0], x[1], x[2], x[3], x[4]
+    omega, jerk = u[0], u[1]
+    x_next = ca.vertcat(
+        px + dt * v * ca.cos(theta) + 0.5 * dt**2 * a * ca.cos(theta),
+        py + dt * v * ca.sin(theta) + 0.5 * dt**2 * a * ca.sin(theta),
+        theta + dt * omega,
+        v + dt * a,
+        a + dt * jerk,
+    )
+    dynamics = ca.Function("f", [x, u], [x_next], ["x", "u"], ["x_next"])
+    end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
+    return System(
+        name="dubins",
+        state_names=("x", "y", "theta", "v", "a"),
+        control_names=("omega", "jerk"),
+        dynamics=dynamics,
+        end_effector=end_effector,
+        regions=_planar_regions({"theta": (-math.pi, math.pi)}),
+        evaluation_states=_planar_evaluation_states(5),
+        **common,
+    )
+
+
+SINGLE_INTEGRATOR_1D = SystemPlugin(
+    name="single_integrator_1d",
+    description="1-D single integrator x+ = x + dt·u (the paper's toy problem)",
+    options={
+        "dt": 0.05,
+        "horizon": 100,
+        "sampling_low": [-5.0],
+        "sampling_high": [5.0],
+        "control_max": [5.0],
+        "mesh": 0.25,
+    },
+    build=build_single_integrator_1d,
+)
+
+SINGLE_INTEGRATOR = SystemPlugin(
+    name="single_integrator",
+    description="planar single integrator p+ = p + dt·u",
+    options={
+        "dt": 0.05,
+        "horizon": 200,
+        "sampling_low": [-15.0, -15.0],
+        "sampling_high": [15.0, 15.0],
+        "control_max": [5.0, 5.0],
+    },
+    build=build_single_integrator,
+)
+
+DOUBLE_INTEGRATOR = SystemPlugin(
+    name="double_integrator",
+    description="planar point mass from urdf/point_mass.urdf via Pinocchio, explicit Euler",
+    options={
+        "dt": 0.05,
+        "horizon": 200,
+        "sampling_low": [-15.0, -15.0, -6.0, -6.0],
+        "sampling_high": [15.0, 15.0, 6.0, 6.0],
+        "control_max": [2.0, 2.0],
+        "urdf": "",
+    },
+    build=build_double_integrator,
+)
+
+DUBINS = SystemPlugin(
+    name="dubins",
+    description="Dubins car with acceleration state; controls heading rate and jerk",
+    options={
+        "dt": 0.05,
+        "horizon": 500,
+        "sampling_low": [-15.0, -15.0, -math.pi, -10.0, -3.0],
+        "sampling_high": [15.0, 15.0, math.pi, 10.0, 3.0],
+        "control_max": [2.0, 1.0],
+    },
+    build=build_dubins,
+)
+
+
+@hookimpl
+def cacto_register_systems() -> list[SystemPlugin]:
+    """The four built-in systems."""
+    return [SINGLE_INTEGRATOR_1D, SINGLE_INTEGRATOR, DOUBLE_INTEGRATOR, DUBINS]
