@@ -1,0 +1,1 @@
+"""Export of trained networks (``cacto export``): ONNX, TorchScript, torch.export and CasADi."""

@@ -1,0 +1,122 @@
+"""``cacto train``: run CACTO-SL on a configuration, or continue a run with ``--resume``."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+
+import typer
+
+from cacto_cli.app import app, run_command
+from cacto_cli.config import apply_overrides, build_problem_parts, dump_config, read_yaml, resolve_config
+from cacto_cli.errors import UserInputError
+from cacto_cli.learning.reporting import Reporter
+from cacto_cli.learning.run_dir import CONFIG_FILE, create_run_dir, default_run_dir, read_run_config
+from cacto_cli.learning.trainer import RESUMABLE_KEYS, TrainOutcome, train
+
+RESUME_OVERRIDABLE = {f"{section}.{key}" for section, key in RESUMABLE_KEYS}
+
+
+def start_training(
+    config: Path | None,
+    run_dir: Path | None = None,
+    seed: int | None = None,
+    resume: Path | None = None,
+    workers: int | None = None,
+    overrides: list[str] | None = None,
+    iterations: int | None = None,
+    reporter: Reporter | None = None,
+) -> TrainOutcome:
+    """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
+    overrides = overrides or []
+    reporter = reporter or Reporter()
+    if iterations is not None and iterations <= 0:
+        raise UserInputError(f"--iterations must be > 0, got {iterations}")
+    if workers is not None and workers <= 0:
+        raise UserInputError(f"--workers must be > 0, got {workers}")
+    if resume is not None:
+        if config is not None or run_dir is not None or seed is not None:
+            raise UserInputError(
+                "--resume takes the config, seed and directory of the run; drop CONFIG/--run-dir/--seed"
+            )
+        stored = read_run_config(resume)
+        for text in overrides:
+            key = text.split("=", 1)[0].strip()
+            if key not in RESUME_OVERRIDABLE:
+                allowed = ", ".join(sorted(RESUME_OVERRIDABLE))
+                raise UserInputError(f"--set {key}: cannot change when resuming (allowed: {allowed})")
+        source = str(resume / CONFIG_FILE)
+        resolved = resolve_config(apply_overrides(stored, overrides), source)
+        loaded = build_problem_parts(resolved, source)
+        target = resume
+        seed_value = int(resolved["training"]["seed"])
+        if overrides:
+            # Extending max_updates changes the stored config; the hash follows it.
+            dump_config(resolved, resume / CONFIG_FILE)
+    else:
+        if config is None:
+            raise UserInputError(
+                "missing CONFIG (a YAML file such as plugins/double_integrator.yaml) or --resume RUN_DIR"
+            )
+        source = str(config)
+        data = apply_overrides(read_yaml(config), overrides)
+        if seed is not None:
+            if seed < 0:
+                raise UserInputError(f"--seed must be >= 0, got {seed}")
+            data.setdefault("training", {})
+            if not isinstance(data["training"], dict):
+                raise UserInputError(f"{source}: training: expected a mapping")
+            data["training"]["seed"] = seed
+        resolved = resolve_config(data, source)
+        loaded = build_problem_parts(resolved, source)
+        seed_value = int(resolved["training"]["seed"])
+        target = run_dir or default_run_dir(config, seed_value)
+        create_run_dir(target, resolved)
+    n_workers = workers or int(loaded.data["executor"]["workers"])
+    reporter.line(f"run directory: {target}")
+    outcome = train(loaded, target, seed_value, n_workers, resume is not None, iterations, reporter)
+    return outcome
+
+
+@app.command("train")
+def train_command(
+    config: Path | None = typer.Argument(
+        None, help="YAML configuration (omit with --resume).", show_default=False
+    ),
+    run_dir: Path | None = typer.Option(
+        None, "--run-dir", help="Run directory to create (must not hold files)."
+    ),
+    seed: int | None = typer.Option(
+        None, "--seed", help="Seed of Python, NumPy, torch and the state sampler."
+    ),
+    resume: Path | None = typer.Option(
+        None, "--resume", help="Continue this run from its latest checkpoint."
+    ),
+    workers: int | None = typer.Option(
+        None, "--workers", help="TO worker processes (default executor.workers)."
+    ),
+    overrides: list[str] = typer.Option([], "--set", help="Override a config key: --set training.k_s=0."),
+    iterations: int | None = typer.Option(
+        None, "--iterations", help="Stop after this many iterations (resume later with --resume)."
+    ),
+) -> None:
+    """Train CACTO-SL: TO phases fill the replay buffer, then critic and actor updates, until max_updates.
+
+    The run directory gets config.yaml, metrics.jsonl, buffer.h5 and checkpoints/NNNNNNN.h5.
+    Ctrl-C or SIGTERM writes a checkpoint and prints how to resume.
+    """
+    outcome = run_command(start_training, config, run_dir, seed, resume, workers, overrides, iterations)
+    if outcome.stopped_by_signal is not None:
+        typer.echo(
+            f"stopped at update {outcome.updates}; checkpoint {outcome.checkpoint}; "
+            f"resume with: cacto train --resume {outcome.run_dir}",
+            err=True,
+        )
+        raise typer.Exit(130 if outcome.stopped_by_signal == signal.SIGINT else 143)
+    state = "finished" if outcome.finished else "paused"
+    typer.echo(
+        f"{state}: {outcome.updates} updates, {outcome.to_episodes} TO episodes "
+        f"({outcome.to_failures} failed); run directory {outcome.run_dir}"
+    )
+    if not outcome.finished:
+        typer.echo(f"continue with: cacto train --resume {outcome.run_dir}")

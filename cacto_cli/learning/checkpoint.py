@@ -1,0 +1,158 @@
+"""Training checkpoints ``checkpoints/NNNNNNN.h5`` (SPEC §9): networks, optimizers, RNGs, counters.
+
+Architecture specs are JSON attributes, so a checkpoint rebuilds its networks without the config.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from cacto_cli.learning.networks import Actor, Critic, actor_from_spec, critic_from_spec
+from cacto_cli.storage import (
+    atomic_h5_write,
+    read_h5,
+    read_json_attr,
+    read_optimizer_state,
+    read_rng_states,
+    read_tensor_dict,
+    write_json_attr,
+    write_optimizer_state,
+    write_rng_states,
+    write_tensor_dict,
+)
+
+__all__ = [
+    "Checkpoint",
+    "checkpoint_path",
+    "latest_checkpoint",
+    "list_checkpoints",
+    "load_checkpoint",
+    "save_checkpoint",
+]
+
+FORMAT = "cacto-checkpoint"
+FORMAT_VERSION = 1
+CHECKPOINT_DIR = "checkpoints"
+_NAME = re.compile(r"^(\d{7,})\.h5$")
+
+
+@dataclass
+class Checkpoint:
+    """Everything a checkpoint file holds, with the networks rebuilt and their weights loaded."""
+
+    path: Path
+    actor: Actor
+    critic: Critic
+    target_critic: Critic
+    actor_optimizer_state: dict[str, Any]
+    critic_optimizer_state: dict[str, Any]
+    rng_states: dict[str, Any]
+    counters: dict[str, int]
+    config_hash: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def restore_optimizers(
+        self, actor_optimizer: torch.optim.Optimizer, critic_optimizer: torch.optim.Optimizer
+    ) -> None:
+        """Load the saved states into optimizers built over ``self.actor`` / ``self.critic``."""
+        actor_optimizer.load_state_dict(self.actor_optimizer_state)
+        critic_optimizer.load_state_dict(self.critic_optimizer_state)
+
+
+def checkpoint_path(run_dir: str | os.PathLike[str], updates: int) -> Path:
+    """``RUN_DIR/checkpoints/NNNNNNN.h5`` for a number of updates (7-digit zero padding)."""
+    if updates < 0:
+        raise ValueError("updates must be >= 0")
+    return Path(run_dir) / CHECKPOINT_DIR / f"{int(updates):07d}.h5"
+
+
+def list_checkpoints(run_dir: str | os.PathLike[str]) -> list[tuple[int, Path]]:
+    """Checkpoints of a run as (updates, path), sorted by updates; temporary files are skipped."""
+    directory = Path(run_dir) / CHECKPOINT_DIR
+    if not directory.is_dir():
+        return []
+    found = []
+    for entry in directory.iterdir():
+        match = _NAME.match(entry.name)
+        if match and entry.is_file():
+            found.append((int(match.group(1)), entry))
+    return sorted(found)
+
+
+def latest_checkpoint(run_dir: str | os.PathLike[str]) -> Path | None:
+    """Path of the checkpoint with the most updates, or None when the run has none."""
+    found = list_checkpoints(run_dir)
+    return found[-1][1] if found else None
+
+
+def _write_network(handle: Any, name: str, network: Actor | Critic) -> None:
+    group = handle.create_group(name)
+    write_json_attr(group, "spec", network.spec())
+    write_tensor_dict(group, network.state_dict())
+
+
+def save_checkpoint(
+    path: str | os.PathLike[str],
+    *,
+    actor: Actor,
+    critic: Critic,
+    target_critic: Critic,
+    actor_optimizer: torch.optim.Optimizer,
+    critic_optimizer: torch.optim.Optimizer,
+    rng_states: dict[str, Any],
+    counters: dict[str, int],
+    config_hash: str,
+    metadata: dict[str, Any],
+) -> None:
+    """Write a checkpoint atomically: a crash mid-write leaves any previous file readable."""
+    with atomic_h5_write(path) as handle:
+        handle.attrs["format"] = FORMAT
+        handle.attrs["format_version"] = FORMAT_VERSION
+        handle.attrs["config_hash"] = str(config_hash)
+        write_json_attr(handle, "counters", {str(k): int(v) for k, v in counters.items()})
+        write_json_attr(handle, "metadata", metadata)
+        _write_network(handle, "actor", actor)
+        _write_network(handle, "critic", critic)
+        _write_network(handle, "target_critic", target_critic)
+        optimizers = handle.create_group("optimizers")
+        write_optimizer_state(optimizers.create_group("actor"), actor_optimizer)
+        write_optimizer_state(optimizers.create_group("critic"), critic_optimizer)
+        write_rng_states(handle.create_group("rng"), rng_states)
+
+
+def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
+    """Read a checkpoint; a missing or damaged file raises a one-line ``UserInputError``."""
+    file_path = Path(path)
+    with read_h5(file_path, "checkpoint") as handle:
+        if handle.attrs.get("format") != FORMAT:
+            raise ValueError(f"format attribute is {handle.attrs.get('format')!r}")
+        if int(handle.attrs["format_version"]) != FORMAT_VERSION:
+            raise ValueError(f"unsupported format_version {handle.attrs['format_version']}")
+        actor = actor_from_spec(read_json_attr(handle["actor"], "spec"))
+        actor.load_state_dict(read_tensor_dict(handle["actor"]))
+        critic = critic_from_spec(read_json_attr(handle["critic"], "spec"))
+        critic.load_state_dict(read_tensor_dict(handle["critic"]))
+        target = critic_from_spec(read_json_attr(handle["target_critic"], "spec"))
+        target.load_state_dict(read_tensor_dict(handle["target_critic"]))
+        counters = read_json_attr(handle, "counters")
+        metadata = read_json_attr(handle, "metadata")
+        if not isinstance(counters, dict) or not isinstance(metadata, dict):
+            raise ValueError("counters and metadata must be JSON objects")
+        return Checkpoint(
+            path=file_path,
+            actor=actor,
+            critic=critic,
+            target_critic=target,
+            actor_optimizer_state=read_optimizer_state(handle["optimizers/actor"]),
+            critic_optimizer_state=read_optimizer_state(handle["optimizers/critic"]),
+            rng_states=read_rng_states(handle["rng"]),
+            counters={str(k): int(v) for k, v in counters.items()},
+            config_hash=str(handle.attrs["config_hash"]),
+            metadata=metadata,
+        )

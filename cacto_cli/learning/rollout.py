@@ -1,0 +1,47 @@
+"""Actor rollouts: simulate x_{k+1} = f(x_k, π(x̃_k)) for many episodes in one batch.
+
+All episodes advance together, one network call and one mapped CasADi call per time step; episodes
+with shorter horizons are simply cut from the batch result.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from cacto_cli.learning.networks import Actor
+from cacto_cli.problem import OptimalControlProblem
+
+
+def policy_rollout(
+    actor: Actor,
+    problem: OptimalControlProblem,
+    x_init: np.ndarray,
+    t0_steps: np.ndarray,
+    horizons: np.ndarray,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Roll the actor out from each x_init (B, n) at time t0_steps·dt for its own horizon.
+
+    Returns one (states (H+1, n), controls (H, m)) pair per episode, in input order.
+    """
+    x_init = np.asarray(x_init, dtype=float)
+    count = x_init.shape[0]
+    t0_steps = np.broadcast_to(np.asarray(t0_steps, dtype=int), (count,))
+    horizons = np.broadcast_to(np.asarray(horizons, dtype=int), (count,))
+    steps = int(horizons.max())
+    dt = problem.system.dt
+    device = next(actor.parameters()).device
+    states = np.empty((steps + 1, count, problem.n))
+    controls = np.empty((steps, count, problem.m))
+    states[0] = x_init
+    was_training = actor.training
+    actor.eval()
+    with torch.no_grad():
+        for k in range(steps):
+            times = (t0_steps + k) * dt
+            x_aug = np.concatenate([states[k], times[:, None]], axis=1)
+            action = actor(torch.as_tensor(x_aug, dtype=torch.float32, device=device))
+            controls[k] = action.double().cpu().numpy()
+            states[k + 1] = problem.step(states[k], controls[k])
+    actor.train(was_training)
+    return [(states[: h + 1, i].copy(), controls[:h, i].copy()) for i, h in enumerate(horizons)]

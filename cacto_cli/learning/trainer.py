@@ -1,0 +1,503 @@
+"""The CACTO-SL training loop (SPEC §5): TO phase, replay buffer, critic, actor, target.
+
+One iteration reads top to bottom in :meth:`Trainer.run_iteration`, and one network update in
+:func:`update_step`. Everything that defines where a run stands (networks, optimizers, buffer,
+random generators, counters, the position inside the current iteration) is in the checkpoint, so a
+resumed run continues exactly where the interrupted one stopped.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import random
+import signal
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from cacto_cli.config import LoadedConfig, load_resolved
+from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.learning.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
+from cacto_cli.learning.networks import Actor, Critic
+from cacto_cli.learning.replay_buffer import ReplayBuffer
+from cacto_cli.learning.reporting import Reporter
+from cacto_cli.learning.rollout import policy_rollout
+from cacto_cli.learning.run_dir import BUFFER_FILE, METRICS_FILE, MetricsLog
+from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
+from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.storage import capture_rng_states, config_hash, restore_rng_states
+from cacto_cli.to.runner import OCPTask, TOPool
+
+
+@dataclass
+class Counters:
+    """Where a run stands; saved in every checkpoint."""
+
+    iteration: int = 0  # index of the iteration in progress
+    to_done: int = 0  # 1 once the TO phase of that iteration has filled the buffer
+    updates_in_iteration: int = 0
+    updates: int = 0
+    to_episodes: int = 0
+    to_failures: int = 0
+    buffer_total_added: int = 0
+
+
+@dataclass
+class UpdateStats:
+    """Losses of one update."""
+
+    value_loss: float
+    gradient_loss: float
+    actor_loss: float
+
+
+# Keys that may change when a run is resumed: they do not alter what the run computed so far.
+RESUMABLE_KEYS = (("training", "max_updates"), ("training", "device"), ("executor", "workers"))
+
+
+def run_config_hash(config: dict[str, Any]) -> str:
+    """Hash of the resolved config without the keys a resume may change."""
+    trimmed = copy.deepcopy(config)
+    for section, key in RESUMABLE_KEYS:
+        trimmed.get(section, {}).pop(key, None)
+    return config_hash(trimmed)
+
+
+def select_device(name: str) -> torch.device:
+    """cpu | cuda | auto (cuda when available)."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise UserInputError("training.device: cuda requested but no CUDA device is available")
+    return torch.device(name)
+
+
+def updates_for_iteration(schedule: list[int], iteration: int) -> int:
+    """K_i: the schedule's entry for the iteration; its last value repeats once it runs out."""
+    return int(schedule[min(iteration, len(schedule) - 1)])
+
+
+def make_optimizer(network: torch.nn.Module, lr: float) -> torch.optim.Adam:
+    """Adam over a network's parameters (the fused kernel: one pass over all tensors per step)."""
+    return torch.optim.Adam(network.parameters(), lr=lr, fused=True)
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed Python, NumPy and torch; return the generator that draws initial states and batches."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    return np.random.default_rng(seed)
+
+
+def actor_regularization(actor: Actor, l1: float, l2: float) -> torch.Tensor:
+    """L1 and L2 penalties on every weight and bias of the actor: l1·Σ|θ| + l2·Σθ²."""
+    total = torch.zeros((), device=next(actor.parameters()).device)
+    for parameter in actor.parameters():
+        total = total + l1 * parameter.abs().sum() + l2 * (parameter * parameter).sum()
+    return total
+
+
+def add_regularization_gradient(actor: Actor, l1: float, l2: float) -> None:
+    """Add ∂/∂θ of :func:`actor_regularization` (l1·sign θ + 2·l2·θ) to the actor's gradients.
+
+    Adding the closed-form gradient in place saves building and differentiating the penalty graph
+    over every parameter at each update; the result is the same gradient.
+    """
+    with torch.no_grad():
+        for parameter in actor.parameters():
+            if l1:
+                parameter.grad.add_(torch.sign(parameter), alpha=l1)
+            if l2:
+                parameter.grad.add_(parameter, alpha=2.0 * l2)
+
+
+def actor_q_values(
+    actor: Actor, critic: Critic, problem: OptimalControlProblem, states: torch.Tensor
+) -> torch.Tensor:
+    """Q(x̃, π(x̃)) = l(x, a) + V(f(x, a), t + dt) for a batch, differentiable w.r.t. the actor.
+
+    The dynamics and the running cost are CasADi functions evaluated in numpy; their values and
+    their exact Jacobians ∂f/∂u and ∂l/∂u enter the graph as a first-order expansion around the
+    current action, which has the same value and the same gradient w.r.t. the action.
+    """
+    n = problem.n
+    actions = actor(states)
+    fixed = actions.detach()
+    x = states[:, :n].detach().double().cpu().numpy()
+    x_next, cost, jac_u, cost_u = problem.actor_batch(x, fixed.double().cpu().numpy())
+    like = {"dtype": actions.dtype, "device": actions.device}
+    delta = actions - fixed
+    x_next_t = torch.as_tensor(x_next, **like) + torch.einsum(
+        "bnm,bm->bn", torch.as_tensor(jac_u, **like), delta
+    )
+    cost_t = torch.as_tensor(cost, **like) + (torch.as_tensor(cost_u, **like) * delta).sum(dim=1)
+    t_next = states[:, n:] + problem.system.dt
+    return cost_t + critic(torch.cat([x_next_t, t_next], dim=1))
+
+
+def update_step(
+    batch: dict[str, torch.Tensor],
+    weights: torch.Tensor | None,
+    actor: Actor,
+    critic: Critic,
+    target_critic: Critic,
+    actor_optimizer: torch.optim.Optimizer,
+    critic_optimizer: torch.optim.Optimizer,
+    problem: OptimalControlProblem,
+    settings: dict[str, Any],
+) -> tuple[UpdateStats, torch.Tensor]:
+    """One CACTO-SL update: critic (TD target + Sobolev term), actor (min Q), soft target update."""
+    # Critic: fit the TD(L) target of the target critic and, with k_s > 0, the TO value gradient.
+    loss = critic_loss(critic, target_critic, batch, float(settings["k_s"]), weights)
+    critic_optimizer.zero_grad(set_to_none=True)
+    loss.total.backward()
+    critic_optimizer.step()
+
+    # Actor: minimize Q through the dynamics; terminal nodes have no action to improve.
+    non_terminal = (~batch["terminal"]).to(batch["state"].dtype)
+    q_values = actor_q_values(actor, critic, problem, batch["state"])
+    q_loss = (q_values * non_terminal).sum() / non_terminal.sum().clamp(min=1.0)
+    # Gradients only w.r.t. the actor's weights: the critic's parameter gradients are never needed.
+    grads = torch.autograd.grad(q_loss, list(actor.parameters()))
+    for parameter, grad in zip(actor.parameters(), grads, strict=True):
+        parameter.grad = grad
+    add_regularization_gradient(actor, settings["reg_l1"], settings["reg_l2"])
+    actor_optimizer.step()
+
+    # Target critic follows slowly.
+    soft_update(target_critic, critic, float(settings["tau"]))
+    stats = UpdateStats(float(loss.value_loss.detach()), float(loss.gradient_loss.detach()), float(q_loss.detach()))
+    return stats, loss.td_errors
+
+
+class StopRequested(Exception):
+    """Raised inside the loop after Ctrl-C / SIGTERM, once the state is consistent."""
+
+
+class Trainer:
+    """A training run bound to a run directory."""
+
+    def __init__(
+        self, loaded: LoadedConfig, run_dir: Path, seed: int, workers: int, reporter: Reporter
+    ) -> None:
+        self.loaded = loaded
+        self.config = loaded.data
+        self.run_dir = run_dir
+        self.reporter = reporter
+        self.workers = workers
+        self.settings = self.config["training"]
+        self.problem = OptimalControlProblem(loaded.system, loaded.cost)
+        self.device = select_device(self.settings["device"])
+        self.config_hash = run_config_hash(self.config)
+        self.rng = seed_everything(seed)
+        system = loaded.system
+        horizon_time = system.horizon * system.dt
+        nets = self.config["networks"]
+        torch.manual_seed(seed)
+        self.critic = Critic(
+            system.n,
+            system.state_scale,
+            horizon_time,
+            kind=nets["critic_type"],
+            hidden=tuple(nets["critic_hidden"]),
+            omega0=float(nets["omega0"]),
+        ).to(self.device)
+        self.target_critic = copy.deepcopy(self.critic)
+        self.actor = Actor(
+            system.n, system.m, system.state_scale, horizon_time, hidden=tuple(nets["actor_hidden"])
+        ).to(self.device)
+        self.critic_optimizer = make_optimizer(self.critic, self.settings["lr_critic"])
+        self.actor_optimizer = make_optimizer(self.actor, self.settings["lr_actor"])
+        self.buffer = ReplayBuffer(
+            self.settings["buffer_size"],
+            system.n,
+            prioritized=self.settings["prioritized"],
+            alpha=self.settings["prioritized_alpha"],
+            beta=self.settings["prioritized_beta"],
+            epsilon=self.settings["prioritized_epsilon"],
+        )
+        self.counters = Counters()
+        self.metrics = MetricsLog(run_dir / METRICS_FILE)
+        self.stop_signal: int | None = None
+        self.block: list[UpdateStats] = []
+
+    # -- persistence -----------------------------------------------------------------------------
+    def save(self) -> Path:
+        """Write buffer.h5 then the checkpoint for the current number of updates (both atomic)."""
+        self.buffer.save(self.run_dir / BUFFER_FILE)
+        self.counters.buffer_total_added = self.buffer.total_added
+        path = checkpoint_path(self.run_dir, self.counters.updates)
+        save_checkpoint(
+            path,
+            actor=self.actor,
+            critic=self.critic,
+            target_critic=self.target_critic,
+            actor_optimizer=self.actor_optimizer,
+            critic_optimizer=self.critic_optimizer,
+            rng_states=capture_rng_states(self.rng),
+            counters=asdict(self.counters),
+            config_hash=self.config_hash,
+            metadata={
+                "system": self.loaded.system.name,
+                "cost": self.loaded.cost.name,
+                "state_names": list(self.loaded.system.state_names),
+                "control_names": list(self.loaded.system.control_names),
+                "dt": self.loaded.system.dt,
+                "horizon": self.loaded.system.horizon,
+            },
+        )
+        return path
+
+    def restore(self) -> Path:
+        """Load the latest checkpoint and buffer of the run directory."""
+        path = latest_checkpoint(self.run_dir)
+        if path is None:
+            raise UserInputError(f"{self.run_dir}: no checkpoint to resume from (checkpoints/ is empty)")
+        checkpoint = load_checkpoint(path)
+        if checkpoint.config_hash != self.config_hash:
+            raise UserInputError(
+                f"{path}: written for a different configuration than {self.run_dir}/config.yaml"
+            )
+        self.actor.load_state_dict(checkpoint.actor.state_dict())
+        self.critic.load_state_dict(checkpoint.critic.state_dict())
+        self.target_critic.load_state_dict(checkpoint.target_critic.state_dict())
+        checkpoint.restore_optimizers(self.actor_optimizer, self.critic_optimizer)
+        known = set(asdict(Counters()))
+        self.counters = Counters(**{k: v for k, v in checkpoint.counters.items() if k in known})
+        buffer = ReplayBuffer.load(self.run_dir / BUFFER_FILE)
+        if buffer.total_added != self.counters.buffer_total_added:
+            raise UserInputError(
+                f"{self.run_dir / BUFFER_FILE}: holds {buffer.total_added} records but {path} expects "
+                f"{self.counters.buffer_total_added}; the buffer was written after that checkpoint"
+            )
+        self.buffer = buffer
+        restore_rng_states(checkpoint.rng_states, self.rng)
+        self.metrics.truncate_after(self.counters.updates, self.counters.to_episodes)
+        return path
+
+    # -- one iteration ---------------------------------------------------------------------------
+    def sample_problems(self) -> tuple[np.ndarray, np.ndarray]:
+        """Initial states uniform in the box and start steps uniform on {1, …, T−1}."""
+        system = self.loaded.system
+        count = self.settings["e_update"]
+        x_init = self.rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
+        t0_steps = self.rng.integers(1, system.horizon, size=count)
+        return x_init, t0_steps
+
+    def run_to_phase(self, pool: TOPool) -> dict[str, Any]:
+        """TO phase: warm starts, solves, value gradients, buffer records."""
+        system = self.loaded.system
+        started = time.perf_counter()
+        x_init, t0_steps = self.sample_problems()
+        horizons = system.horizon - t0_steps
+        if self.counters.iteration == 0:
+            warm = [(None, None)] * len(x_init)
+        else:
+            warm = policy_rollout(self.actor, self.problem, x_init, t0_steps, horizons)
+        rollout_time = time.perf_counter() - started
+        tasks = [
+            OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, tag=int(t0))
+            for x, h, t0, (ws, wc) in zip(x_init, horizons, t0_steps, warm, strict=True)
+        ]
+        solve_started = time.perf_counter()
+        results = pool.solve_all(tasks, value_gradients=True, label=f"TO phase {self.counters.iteration + 1}")
+        solve_time = time.perf_counter() - solve_started
+        records = []
+        costs = []
+        failures = 0
+        for task, result in zip(tasks, results, strict=True):
+            if not result.success or result.value_gradient is None:
+                failures += 1
+                continue
+            costs.append(result.total_cost)
+            records.append(
+                transition_records(
+                    result.states,
+                    result.node_costs[:-1],
+                    float(result.node_costs[-1]),
+                    result.value_gradient,
+                    task.tag,
+                    system.dt,
+                    self.settings["td_steps"],
+                    monte_carlo=self.settings["monte_carlo"],
+                )
+            )
+        if records:
+            self.buffer.add({key: np.concatenate([r[key] for r in records]) for key in records[0]})
+        self.counters.to_episodes += len(tasks)
+        self.counters.to_failures += failures
+        self.counters.to_done = 1
+        vx_time = float(sum(getattr(r, "value_gradient_time", 0.0) for r in results))
+        return {
+            "to_failures_iteration": failures,
+            "mean_to_cost": float(np.mean(costs)) if costs else math.nan,
+            "seconds_rollout": rollout_time,
+            "seconds_to": solve_time,
+            "seconds_value_gradient_workers": vx_time,
+        }
+
+    def run_updates(self, count: int) -> float:
+        """The update phase of the current iteration, from wherever it stopped, to ``count`` updates."""
+        started = time.perf_counter()
+        batch_size = self.settings["batch_size"]
+        checkpoint_every = self.settings["checkpoint_every"]
+        remaining = count - self.counters.updates_in_iteration
+        with self.reporter.updates(f"updates {self.counters.iteration + 1}", remaining) as advance:
+            while self.counters.updates_in_iteration < count:
+                if self.stop_signal is not None:
+                    raise StopRequested
+                sample, indices, weights = self.buffer.sample(batch_size, self.rng)
+                batch = {k: torch.as_tensor(v, device=self.device) for k, v in sample.items()}
+                batch = {k: (v.float() if v.is_floating_point() else v) for k, v in batch.items()}
+                w = (
+                    torch.as_tensor(weights, dtype=torch.float32, device=self.device)
+                    if self.buffer.prioritized
+                    else None
+                )
+                stats, td_errors = update_step(
+                    batch,
+                    w,
+                    self.actor,
+                    self.critic,
+                    self.target_critic,
+                    self.actor_optimizer,
+                    self.critic_optimizer,
+                    self.problem,
+                    self.settings,
+                )
+                if not all(math.isfinite(v) for v in asdict(stats).values()):
+                    raise InternalFailure(
+                        f"non-finite loss at update {self.counters.updates + 1} ({asdict(stats)}); "
+                        f"the last good checkpoint is in {self.run_dir / 'checkpoints'}"
+                    )
+                if self.buffer.prioritized:
+                    self.buffer.update_priorities(indices, td_errors.cpu().numpy())
+                self.block.append(stats)
+                self.counters.updates += 1
+                self.counters.updates_in_iteration += 1
+                advance(1)
+                if (
+                    self.counters.updates % checkpoint_every == 0
+                    and self.counters.updates_in_iteration < count
+                ):
+                    self.save()
+        return time.perf_counter() - started
+
+    def summary_of_block(self) -> dict[str, float]:
+        """Mean losses since the last summary."""
+        if not self.block:
+            return {"critic_value_loss": math.nan, "critic_gradient_loss": math.nan, "actor_loss": math.nan}
+        out = {
+            "critic_value_loss": float(np.mean([s.value_loss for s in self.block])),
+            "critic_gradient_loss": float(np.mean([s.gradient_loss for s in self.block])),
+            "actor_loss": float(np.mean([s.actor_loss for s in self.block])),
+        }
+        self.block = []
+        return out
+
+    def run_iteration(self, pool: TOPool) -> dict[str, Any]:
+        """One CACTO-SL iteration: TO phase (unless already done), update phase, end checkpoint."""
+        record: dict[str, Any] = {"type": "iteration", "iteration": self.counters.iteration + 1}
+        if not self.counters.to_done:
+            record.update(self.run_to_phase(pool))
+        k_i = updates_for_iteration(self.settings["updates_per_iteration"], self.counters.iteration)
+        record["seconds_updates"] = self.run_updates(k_i)
+        update_seconds = record["seconds_updates"]
+        record["ms_per_update"] = 1000 * update_seconds / max(k_i, 1)
+        record.update(self.summary_of_block())
+        record.update(
+            to_episodes=self.counters.to_episodes,
+            to_failures=self.counters.to_failures,
+            updates=self.counters.updates,
+            buffer_size=self.buffer.size,
+        )
+        self.counters.iteration += 1
+        self.counters.to_done = 0
+        self.counters.updates_in_iteration = 0
+        self.save()
+        self.metrics.append(record)
+        return record
+
+    def finished(self) -> bool:
+        """True once the number of updates reached max_updates."""
+        return self.counters.updates >= self.settings["max_updates"]
+
+
+@dataclass
+class TrainOutcome:
+    """What a call of :func:`train` did."""
+
+    run_dir: Path
+    iterations: int
+    updates: int
+    to_episodes: int
+    to_failures: int
+    finished: bool
+    stopped_by_signal: int | None
+    checkpoint: Path | None
+
+
+def train(
+    loaded: LoadedConfig,
+    run_dir: Path,
+    seed: int,
+    workers: int,
+    resume: bool,
+    max_iterations: int | None = None,
+    reporter: Reporter | None = None,
+) -> TrainOutcome:
+    """Run (or continue) training in ``run_dir`` until max_updates, a signal or ``max_iterations``."""
+    reporter = reporter or Reporter()
+    torch.set_num_threads(1)  # small networks: threads cost more than they give, and TO uses the cores
+    trainer = Trainer(loaded, run_dir, seed, workers, reporter)
+    if resume:
+        restored = trainer.restore()
+        reporter.line(f"resumed from {restored} (update {trainer.counters.updates})")
+    previous_handlers = {}
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        if trainer.stop_signal is not None:  # second signal: stop now, the last checkpoint stays
+            raise KeyboardInterrupt
+        trainer.stop_signal = signum
+        reporter.line("stopping: finishing the current step, then writing a checkpoint ...")
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        previous_handlers[sig] = signal.signal(sig, request_stop)
+    iterations = 0
+    last_checkpoint: Path | None = None
+    try:
+        with TOPool(trainer.config, workers) as pool:
+            while not trainer.finished() and (max_iterations is None or iterations < max_iterations):
+                if trainer.stop_signal is not None:
+                    raise StopRequested
+                record = trainer.run_iteration(pool)
+                reporter.iteration_row(record)
+                iterations += 1
+                last_checkpoint = checkpoint_path(run_dir, trainer.counters.updates)
+    except StopRequested:
+        last_checkpoint = trainer.save()
+    finally:
+        for sig, handler in previous_handlers.items():
+            signal.signal(sig, handler)
+    c = trainer.counters
+    return TrainOutcome(
+        run_dir,
+        iterations,
+        c.updates,
+        c.to_episodes,
+        c.to_failures,
+        trainer.finished(),
+        trainer.stop_signal,
+        last_checkpoint,
+    )
+
+
+def load_run_config(resolved: dict[str, Any], source: str) -> LoadedConfig:
+    """Rebuild the LoadedConfig of a run directory's stored config."""
+    return load_resolved(resolved, source)
