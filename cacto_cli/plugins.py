@@ -78,6 +78,11 @@ def suggest(name: str, candidates: Iterable[str]) -> str:
 
 
 def _distribution_of(module_name: str) -> tuple[str, str]:
+    # The entry point knows its distribution; scanning every installed distribution's file list
+    # (packages_distributions) takes about half a second, so it is only the fallback.
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.module == module_name and ep.dist is not None:
+            return ep.dist.name, ep.dist.version
     top = module_name.split(".")[0]
     names = importlib.metadata.packages_distributions().get(top, [])
     for dist in names:
@@ -112,13 +117,17 @@ def create_plugin_manager(autoload: bool | None = None) -> pluggy.PluginManager:
         autoload = os.environ.get("CACTO_DISABLE_PLUGIN_AUTOLOAD", "") in ("", "0")
     pm = pluggy.PluginManager("cacto")
     pm.add_hookspecs(hookspecs)
-    _load_entry_points(pm, include_third_party=autoload)
+    # The built-ins are registered first, so that they are collected first: a third party that
+    # reuses one of their names is then the plugin refused, not the built-in.
+    _load_entry_points(pm, include_third_party=False)
     # When the package is used from a source tree without being installed, the entry points of
     # this distribution are missing; register the built-ins directly so the tool still works.
     for module_name in BUILTIN_MODULES:
         module = importlib.import_module(module_name)
         if not pm.is_registered(module):
             pm.register(module, name=module_name)
+    if autoload:
+        _load_entry_points(pm, include_third_party=True)
     return pm
 
 

@@ -100,7 +100,7 @@ def test_actor_step_lowers_q_towards_known_optimum() -> None:
     optimizer = torch.optim.Adam(actor.parameters(), lr=3e-3)
     states = torch.tensor(np.stack([np.linspace(-1, 1, 64), np.full(64, 1.0)], 1), dtype=torch.float32)
     critic = QuadraticValue()
-    q_start = float(actor_q_values(actor, critic, problem, states).mean())
+    q_start = float(actor_q_values(actor, critic, problem, states).mean().detach())
     for _ in range(400):
         loss = actor_q_values(actor, critic, problem, states).mean()
         optimizer.zero_grad()

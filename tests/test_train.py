@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -41,20 +40,32 @@ TINY = [
 QUIET = Reporter(quiet=True)
 
 
+def set_options(overrides: list[str]) -> list[str]:
+    """["a=1", "b=2"] -> ["--set", "a=1", "--set", "b=2"]."""
+    return [part for item in overrides for part in ("--set", item)]
+
+
 def test_train_tiny_toy_leaves_run_directory(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), "--seed", "3", *sum((["--set", o] for o in TINY), [])])
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), "--seed", "3", *set_options(TINY)])
     assert result.exit_code == 0, result.output
     assert "finished: 40 updates, 12 TO episodes" in result.output
     assert (run / "config.yaml").is_file()
     assert (run / "buffer.h5").is_file()
     updates = [u for u, _ in list_checkpoints(run)]
-    assert updates == [10, 15, 30, 40]  # every 10 updates inside an iteration, and at each iteration end
+    assert updates == [10, 15, 20, 30, 40]  # every 10 updates, and at each iteration end
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in records] == [1, 2]
     assert [r["updates"] for r in records] == [15, 40]
     assert [r["to_episodes"] for r in records] == [6, 12]
-    for key in ("critic_value_loss", "critic_gradient_loss", "actor_loss", "mean_to_cost", "seconds_to", "seconds_updates"):
+    for key in (
+        "critic_value_loss",
+        "critic_gradient_loss",
+        "actor_loss",
+        "mean_to_cost",
+        "seconds_to",
+        "seconds_updates",
+    ):
         assert np.isfinite(records[-1][key]), key
     checkpoint = load_checkpoint(run / "checkpoints" / "0000040.h5")
     assert checkpoint.counters["updates"] == 40 and checkpoint.counters["to_episodes"] == 12
@@ -133,11 +144,13 @@ def test_resume_without_checkpoint_is_bad_input(tmp_path: Path) -> None:
     assert "no such run directory" in result.output
 
 
-def test_non_finite_loss_stops_with_message_and_keeps_checkpoint(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_non_finite_loss_stops_with_message_and_keeps_checkpoint(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     real = trainer_module.update_step
     calls = {"n": 0}
 
-    def poisoned(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+    def poisoned(*args, **kwargs):
         stats, td = real(*args, **kwargs)
         calls["n"] += 1
         if calls["n"] == 22:
@@ -154,10 +167,12 @@ def test_non_finite_loss_stops_with_message_and_keeps_checkpoint(tmp_path: Path,
 
 def test_sigterm_writes_checkpoint_and_prints_resume_hint(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    overrides = [o for o in TINY if not o.startswith(("training.max_updates", "training.updates_per_iteration"))]
+    overrides = [
+        o for o in TINY if not o.startswith(("training.max_updates", "training.updates_per_iteration"))
+    ]
     overrides += ["training.max_updates=1000000", "training.updates_per_iteration=[1000000]"]
     command = [sys.executable, "-m", "cacto_cli", "train", TOY, "--run-dir", str(run)]
-    command += sum((["--set", o] for o in overrides), [])
+    command += set_options(overrides)
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not list_checkpoints(run) and time.time() < deadline:

@@ -48,7 +48,7 @@ class Reporter:
     def line(self, text: str) -> None:
         """One plain line."""
         if not self.quiet:
-            self.console.print(text, markup=False, highlight=False)
+            self.console.print(text, markup=False, highlight=False, soft_wrap=True)
 
     @contextmanager
     def updates(self, label: str, total: int) -> Iterator[Callable[[int], None]]:
@@ -73,4 +73,4 @@ class Reporter:
             self.console.print(table)
         else:
             parts = [f"{key}={_fmt(record.get(key), pattern)}" for key, _title, pattern in ROW_COLUMNS]
-            self.console.print(" ".join(parts), markup=False)
+            self.console.print(" ".join(parts), markup=False, soft_wrap=True)

@@ -172,7 +172,9 @@ def update_step(
 
     # Target critic follows slowly.
     soft_update(target_critic, critic, float(settings["tau"]))
-    stats = UpdateStats(float(loss.value_loss.detach()), float(loss.gradient_loss.detach()), float(q_loss.detach()))
+    stats = UpdateStats(
+        float(loss.value_loss.detach()), float(loss.gradient_loss.detach()), float(q_loss.detach())
+    )
     return stats, loss.td_errors
 
 

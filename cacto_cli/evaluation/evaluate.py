@@ -1,0 +1,260 @@
+"""``cacto evaluate``: a checkpoint's policy from a few initial states (SPEC §8).
+
+From each initial state (t = 0, full horizon): the cost of the pure policy rollout, of TO warm-started
+by it, and of TO from the naive warm start; a table, CSV/JSON and a trajectory plot. For a 1-D system
+also the paper's toy-problem figures over a fine x grid: the critic V(x, 0) against the TO cost-to-go,
+the critic's ∂V/∂x against the DDP V_x(0), and the policy π(x, 0).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from cacto_cli.errors import UserInputError
+from cacto_cli.evaluation.policy import (
+    PolicyCheckpoint,
+    PolicyWarmStart,
+    make_dir,
+    resolve_workers,
+    open_run,
+    read_policy,
+    require_checkpoints,
+    rollout_costs,
+)
+from cacto_cli.learning.networks import value_and_state_gradient
+from cacto_cli.learning.run_dir import EVAL_DIR
+from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.to.engine import SolveResult
+from cacto_cli.to.runner import OCPTask, TOPool
+
+TOY_GRID_POINTS = 101
+
+
+@dataclass
+class EvaluateOutcome:
+    """Per initial state: rollout cost, TO cost from the rollout, TO cost from the naive guess."""
+
+    run_dir: Path
+    checkpoint: PolicyCheckpoint
+    system: str
+    state_names: tuple[str, ...]
+    initial_states: np.ndarray
+    horizon: int
+    rollout_costs: np.ndarray
+    policy: list[SolveResult]
+    naive: list[SolveResult]
+    out_dir: Path
+    files: dict[str, Path] = field(default_factory=dict)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per initial state."""
+        out = []
+        for i, x0 in enumerate(self.initial_states):
+            p, n = self.policy[i], self.naive[i]
+            out.append(
+                {
+                    "index": i,
+                    "x0": [float(v) for v in x0],
+                    "rollout_cost": _finite(self.rollout_costs[i]),
+                    "to_policy_cost": _finite(p.total_cost) if p.success else None,
+                    "to_policy_status": p.status,
+                    "to_naive_cost": _finite(n.total_cost) if n.success else None,
+                    "to_naive_status": n.status,
+                }
+            )
+        return out
+
+    def record(self) -> dict[str, Any]:
+        """JSON summary (also written as evaluate.json)."""
+        rows = self.rows()
+
+        def mean(key: str) -> float | None:
+            values = [r[key] for r in rows if r[key] is not None]
+            return float(np.mean(values)) if values else None
+
+        return {
+            "run": str(self.run_dir),
+            "system": self.system,
+            "checkpoint": self.checkpoint.info(),
+            "state_names": list(self.state_names),
+            "horizon": self.horizon,
+            "mean": {k: mean(k) for k in ("rollout_cost", "to_policy_cost", "to_naive_cost")},
+            "states": rows,
+            "files": {k: str(v) for k, v in self.files.items()},
+        }
+
+
+def _finite(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+def _initial_states(x0: Sequence[str] | None, system: Any) -> np.ndarray:
+    from cacto_cli.commands.solve import parse_state  # the --x0 parser of `cacto solve`
+
+    if x0:
+        return np.stack([parse_state(text, tuple(system.state_names)) for text in x0])
+    if system.evaluation_states is None or len(system.evaluation_states) == 0:
+        raise UserInputError(f"system {system.name!r} has no configured evaluation states; pass --x0")
+    return np.asarray(system.evaluation_states, dtype=float).reshape(-1, system.n)
+
+
+def _solve_pair(
+    pool: TOPool, states: np.ndarray, warm: PolicyWarmStart, horizon: int, label: str, with_vx: bool
+) -> tuple[list[SolveResult], list[SolveResult]]:
+    rollout_states, rollout_controls = warm(states)
+    policy_tasks = [
+        OCPTask(x, horizon, rollout_states[i], rollout_controls[i], tag=i) for i, x in enumerate(states)
+    ]
+    naive_tasks = [OCPTask(x, horizon, tag=i) for i, x in enumerate(states)]
+    policy = pool.solve_all(policy_tasks, value_gradients=with_vx, label=f"{label} (policy)")
+    naive = pool.solve_all(naive_tasks, value_gradients=with_vx, label=f"{label} (naive)")
+    return policy, naive
+
+
+def _costs(results: Sequence[SolveResult]) -> np.ndarray:
+    return np.array([r.total_cost if r.success else math.nan for r in results])
+
+
+def _vx0(results: Sequence[SolveResult]) -> np.ndarray:
+    return np.array(
+        [r.value_gradient[0, 0] if r.success and r.value_gradient is not None else math.nan for r in results]
+    )
+
+
+def _u0(results: Sequence[SolveResult]) -> np.ndarray:
+    return np.array([r.controls[0, 0] if r.success else math.nan for r in results])
+
+
+def toy_figures(
+    outcome: EvaluateOutcome,
+    loaded: Any,
+    pool: TOPool,
+    warm: PolicyWarmStart,
+    points: int = TOY_GRID_POINTS,
+) -> dict[str, Path]:
+    """The 1-D figures (value.png, value_gradient.png, policy.png) and their data (toy.csv)."""
+    from cacto_cli.evaluation.figures import plot_toy_gradient, plot_toy_policy, plot_toy_value
+
+    system = loaded.system
+    xs = np.linspace(float(system.sampling_low[0]), float(system.sampling_high[0]), points)
+    policy, naive = _solve_pair(pool, xs[:, None], warm, system.horizon, "toy grid", with_vx=True)
+    x_aug = torch.as_tensor(np.column_stack([xs, np.zeros_like(xs)]), dtype=torch.float32)
+    values, grads = value_and_state_gradient(outcome.checkpoint.critic, x_aug, create_graph=False)
+    with torch.no_grad():
+        actions = outcome.checkpoint.actor(x_aug)
+    critic_v = values.double().numpy()
+    critic_vx = grads[:, 0].double().numpy()
+    actor_u = actions[:, 0].double().numpy()
+    name = outcome.checkpoint.name
+    out = outcome.out_dir
+    files = {
+        "value_png": plot_toy_value(
+            xs, critic_v, _costs(naive), _costs(policy), out / "value.png", f"{system.name}: V at t = 0 ({name})"
+        ),
+        "value_gradient_png": plot_toy_gradient(
+            xs,
+            critic_vx,
+            _vx0(naive),
+            _vx0(policy),
+            out / "value_gradient.png",
+            f"{system.name}: V_x at t = 0 ({name})",
+        ),
+        "policy_png": plot_toy_policy(
+            xs, actor_u, _u0(naive), _u0(policy), out / "policy.png", f"{system.name}: policy at t = 0 ({name})"
+        ),
+    }
+    columns = {
+        "x": xs,
+        "critic_value": critic_v,
+        "to_naive_cost": _costs(naive),
+        "to_policy_cost": _costs(policy),
+        "critic_value_gradient": critic_vx,
+        "ddp_vx_naive": _vx0(naive),
+        "ddp_vx_policy": _vx0(policy),
+        "actor_u": actor_u,
+        "to_naive_u0": _u0(naive),
+        "to_policy_u0": _u0(policy),
+    }
+    files["toy_csv"] = out / "toy.csv"
+    with files["toy_csv"].open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(list(columns))
+        for i in range(points):
+            writer.writerow([repr(float(columns[k][i])) for k in columns])
+    return files
+
+
+def evaluate_run(
+    run_dir: str | Path,
+    checkpoint: int | str | None = "latest",
+    x0: Sequence[str] | None = None,
+    workers: int | None = None,
+    out_dir: str | Path | None = None,
+    progress: str = "auto",
+    toy_points: int = TOY_GRID_POINTS,
+) -> EvaluateOutcome:
+    """Evaluate a checkpoint's policy from the configured (or given) initial states; write the outputs.
+
+    The default output folder is ``RUN_DIR/eval/<checkpoint>/evaluate/``.
+    """
+    from cacto_cli.evaluation.figures import plot_rollouts
+    from cacto_cli.export.core import select_checkpoint
+
+    run = Path(run_dir)
+    loaded = open_run(run)
+    system = loaded.system
+    states = _initial_states(x0, system)
+    count = resolve_workers(loaded, workers)
+    require_checkpoints(run)
+    chosen = read_policy(select_checkpoint(run, checkpoint), loaded)
+    out = make_dir(Path(out_dir) if out_dir is not None else run / EVAL_DIR / chosen.name / "evaluate")
+    problem = OptimalControlProblem(system, loaded.cost)
+    horizon = system.horizon
+    warm = PolicyWarmStart(chosen.actor, problem, 0, horizon)
+    with TOPool(loaded.data, count, progress=progress) as pool:
+        policy, naive = _solve_pair(pool, states, warm, horizon, "evaluate", with_vx=False)
+        assert warm.states is not None and warm.controls is not None
+        rollout_states, costs = warm.states, rollout_costs(problem, warm.states, warm.controls)
+        outcome = EvaluateOutcome(
+            run, chosen, system.name, tuple(system.state_names), states, horizon, costs, policy, naive, out
+        )
+        if system.n == 1:
+            outcome.files.update(toy_figures(outcome, loaded, pool, warm, toy_points))
+    items = [
+        (states[i], rollout_states[i], policy[i].states if policy[i].success else None, costs[i], policy[i].total_cost)
+        for i in range(len(states))
+    ]
+    naive_states = [r.states if r.success else None for r in naive]
+    title = f"{system.name}: policy rollouts, TO from them and from the naive guess ({chosen.name})"
+    outcome.files["trajectories_png"] = plot_rollouts(loaded, items, out / "trajectories.png", title, naive_states)
+    outcome.files["csv"] = out / "evaluate.csv"
+    with outcome.files["csv"].open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["index", *system.state_names, "rollout_cost", "to_policy_cost", "to_policy_status",
+                         "to_naive_cost", "to_naive_status"])  # fmt: skip
+        for row in outcome.rows():
+            writer.writerow(
+                [
+                    row["index"],
+                    *(repr(v) for v in row["x0"]),
+                    *(
+                        "" if row[k] is None else repr(row[k])
+                        for k in ("rollout_cost", "to_policy_cost")
+                    ),
+                    row["to_policy_status"],
+                    "" if row["to_naive_cost"] is None else repr(row["to_naive_cost"]),
+                    row["to_naive_status"],
+                ]
+            )
+    outcome.files["json"] = out / "evaluate.json"
+    outcome.files["json"].write_text(json.dumps(outcome.record(), indent=2))
+    return outcome

@@ -1,0 +1,324 @@
+"""Multiple-shooting trajectory optimization over CasADi ``nlpsol`` (IPOPT with MUMPS, or fatrop).
+
+The NLP for a horizon H has the decision vector w = [x_0, u_0, x_1, u_1, …, x_{H-1}, u_{H-1}, x_H]
+(stage-interleaved, which fatrop's structure detection needs and IPOPT does not mind), the initial
+state as the parameter p, and the equality constraints
+
+    g = [x_0 − p, x_1 − f(x_0, u_0), …, x_H − f(x_{H-1}, u_{H-1})] = 0.
+
+The objective and constraints are written with ``Function.map`` so the expression graph has a fixed
+size whatever H, then expanded to SX (``expand``) because SX callbacks are about twice as fast as MX
+ones inside the solver. One solver is built per horizon on first use and kept for the optimizer's
+lifetime; a solve only copies the warm start into preallocated arrays.
+
+Multiplier sign convention: CasADi reports ``lam_g`` for the Lagrangian L = J + lam_gᵀ g. With the
+constraint written as x_0 − p (not p − x_0), the sensitivity of the optimal cost is
+dJ*/dp = ∂L/∂p = −lam_g[0:n], so V_x(0) = −λ_0 and, at every node, V_x(t) = −λ_t where λ_t is the
+multiplier of the constraint whose left-hand side is x_t (the costate, up to sign).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from cacto_cli.config import SCHEMA
+from cacto_cli.errors import UserInputError
+from cacto_cli.problem import OptimalControlProblem, rollout_naive
+
+# IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
+IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
+FATROP_STATUS = {0: "Solve_Succeeded", 2: "Solved_To_Acceptable_Level"}
+
+# The defaults of the configuration's ``to:`` section, for callers that pass only some options.
+TO_DEFAULTS: dict[str, Any] = {key: spec.default for key, spec in SCHEMA["to"].items()}
+
+
+@dataclass
+class SolveResult:
+    """One TO solve. ``node_costs`` has the H running costs and the terminal cost last (H+1 values)."""
+
+    x_init: np.ndarray
+    horizon: int
+    states: np.ndarray
+    controls: np.ndarray
+    node_costs: np.ndarray
+    total_cost: float
+    success: bool
+    status: str
+    iterations: int
+    wall_time: float
+    multipliers: np.ndarray | None = None
+    message: str = ""
+    value_gradient: np.ndarray | None = field(default=None)
+    tag: int | None = None
+
+
+@dataclass
+class _Solver:
+    """A built solver with the arrays that stay the same between calls for its horizon."""
+
+    function: ca.Function
+    lbx: np.ndarray
+    ubx: np.ndarray
+    zeros_g: np.ndarray
+    zeros_x: np.ndarray
+    build_time: float
+
+
+def _options(to_options: Mapping[str, Any] | None) -> dict[str, Any]:
+    options = dict(TO_DEFAULTS)
+    options.update(to_options or {})
+    if options["solver"] not in ("ipopt", "fatrop"):
+        raise UserInputError(f"to.solver: must be ipopt or fatrop, got {options['solver']!r}")
+    if options["control_bounds"] not in ("penalty", "hard"):
+        raise UserInputError(f"to.control_bounds: must be penalty or hard, got {options['control_bounds']!r}")
+    if options["linear_solver"] != "mumps":
+        raise UserInputError(
+            f"to.linear_solver: only mumps is available (no HSL), got {options['linear_solver']!r}"
+        )
+    return options
+
+
+class TrajectoryOptimizer:
+    """Solves the OCP from any initial state for any horizon, with one cached solver per horizon."""
+
+    def __init__(self, problem: OptimalControlProblem, to_options: Mapping[str, Any] | None = None) -> None:
+        self.problem = problem
+        self.options = _options(to_options)
+        self._solvers: dict[tuple[int, bool], _Solver] = {}
+
+    @property
+    def cached_horizons(self) -> list[int]:
+        """Horizons with a built solver."""
+        return sorted({h for h, _ in self._solvers})
+
+    def solver_for(self, horizon: int, warm_multipliers: bool = False) -> _Solver:
+        """The solver for horizon H, built on first use.
+
+        IPOPT reads initial multipliers only with ``warm_start_init_point``, which otherwise makes the
+        start worse (zero duals instead of least-squares ones), hence a separate solver for that case.
+        """
+        key = (horizon, warm_multipliers and self.options["solver"] == "ipopt")
+        solver = self._solvers.get(key)
+        if solver is None:
+            solver = self._build(horizon, key[1])
+            self._solvers[key] = solver
+        return solver
+
+    def _build(self, horizon: int, warm_multipliers: bool) -> _Solver:
+        start = time.perf_counter()
+        problem, opts = self.problem, self.options
+        n, m, h = problem.n, problem.m, horizon
+        stages = ca.MX.sym("w", n + m, h)
+        x_last = ca.MX.sym("x_H", n)
+        x_init = ca.MX.sym("x_init", n)
+        xs, us = stages[:n, :], stages[n:, :]
+        successors = ca.horzcat(xs[:, 1:], x_last)
+        defects = successors - problem.mapped("dynamics", h)(xs, us)
+        g = ca.vertcat(xs[:, 0] - x_init, ca.vec(defects))
+        objective = ca.sum2(problem.mapped("running_cost", h)(xs, us)) + problem.terminal_cost(x_last)
+        nlp = {"x": ca.vertcat(ca.vec(stages), x_last), "p": x_init, "f": objective, "g": g}
+        settings: dict[str, Any] = {"print_time": False, "expand": True}
+        if opts["solver"] == "ipopt":
+            settings["ipopt"] = {
+                "sb": "yes",
+                "print_level": int(opts["print_level"]),
+                "tol": float(opts["tol"]),
+                "acceptable_tol": float(opts["acceptable_tol"]),
+                "max_iter": int(opts["max_iter"]),
+                "linear_solver": "mumps",
+            }
+            if warm_multipliers:
+                settings["ipopt"]["warm_start_init_point"] = "yes"
+        else:
+            settings["structure_detection"] = "auto"
+            settings["equality"] = [True] * ((h + 1) * n)
+            # fatrop in the CasADi wheel names IPOPT's acceptable_tol "tol_acceptable"; it has no
+            # option to read initial multipliers.
+            settings["fatrop"] = {
+                "print_level": int(opts["print_level"]),
+                "tol": float(opts["tol"]),
+                "tol_acceptable": float(opts["acceptable_tol"]),
+                "max_iter": int(opts["max_iter"]),
+            }
+        function = ca.nlpsol(f"to_h{h}", opts["solver"], nlp, settings)
+        size = (n + m) * h + n
+        lbx = np.full(size, -np.inf)
+        ubx = np.full(size, np.inf)
+        if opts["control_bounds"] == "hard":
+            u_max = np.asarray(problem.system.control_max, dtype=float)
+            stage_view = lbx[: (n + m) * h].reshape(h, n + m)
+            stage_view[:, n:] = -u_max
+            ubx[: (n + m) * h].reshape(h, n + m)[:, n:] = u_max
+        zeros_g = np.zeros((h + 1) * n)
+        return _Solver(function, lbx, ubx, zeros_g, np.zeros(size), time.perf_counter() - start)
+
+    def _warm_vector(self, x_init: np.ndarray, horizon: int, states: Any, controls: Any) -> np.ndarray:
+        n, m = self.problem.n, self.problem.m
+        naive_states, naive_controls = rollout_naive(x_init, horizon, m)
+        states = naive_states if states is None else np.asarray(states, dtype=float)
+        controls = naive_controls if controls is None else np.asarray(controls, dtype=float)
+        if states.shape != (horizon + 1, n):
+            raise UserInputError(
+                f"warm-start states must have shape ({horizon + 1}, {n}), got {states.shape}"
+            )
+        if controls.shape != (horizon, m):
+            raise UserInputError(
+                f"warm-start controls must have shape ({horizon}, {m}), got {controls.shape}"
+            )
+        for label, array in (("states", states), ("controls", controls)):
+            bad = ~np.isfinite(array)
+            if bad.any():
+                node = int(np.argwhere(bad)[0][0])
+                raise UserInputError(
+                    f"warm-start {label} are not finite (NaN or inf, first at node {node}); "
+                    "refusing to start TO from them"
+                )
+        w0 = np.empty((n + m) * horizon + n)
+        stage_view = w0[: (n + m) * horizon].reshape(horizon, n + m)
+        stage_view[:, :n] = states[:-1]
+        stage_view[:, n:] = controls
+        w0[(n + m) * horizon :] = states[-1]
+        return w0
+
+    def solve(
+        self,
+        x_init: Any,
+        horizon: int,
+        warm_states: Any = None,
+        warm_controls: Any = None,
+        warm_multipliers: Any = None,
+    ) -> SolveResult:
+        """Solve from ``x_init`` over ``horizon`` steps; failures come back as ``success=False``.
+
+        Missing warm-start pieces are naive (states x_init, controls 0). ``warm_multipliers`` is an
+        (H+1, n) array of constraint multipliers in this module's convention (e.g. a previous
+        result's ``multipliers``); IPOPT starts from them, fatrop (no such option) ignores them. Bad
+        shapes or non-finite values raise UserInputError before solving.
+        """
+        n = self.problem.n
+        x_init = np.asarray(x_init, dtype=float).reshape(-1)
+        if x_init.shape != (n,):
+            raise UserInputError(f"initial state must have {n} components, got {x_init.size}")
+        if not np.all(np.isfinite(x_init)):
+            raise UserInputError(f"initial state is not finite: {x_init.tolist()}")
+        if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or horizon < 1:
+            raise UserInputError(f"horizon must be a positive integer, got {horizon!r}")
+        horizon = int(horizon)
+        w0 = self._warm_vector(x_init, horizon, warm_states, warm_controls)
+        lam_g0: np.ndarray | None = None
+        if warm_multipliers is not None:
+            lam_g0 = np.asarray(warm_multipliers, dtype=float)
+            if lam_g0.shape != (horizon + 1, n):
+                raise UserInputError(
+                    f"warm-start multipliers must have shape ({horizon + 1}, {n}), got {lam_g0.shape}"
+                )
+            if not np.all(np.isfinite(lam_g0)):
+                raise UserInputError("warm-start multipliers are not finite (NaN or inf)")
+            lam_g0 = lam_g0.reshape(-1)
+        solver = self.solver_for(horizon, lam_g0 is not None)
+        lam = lam_g0 if lam_g0 is not None and self.options["solver"] == "ipopt" else solver.zeros_g
+        start = time.perf_counter()
+        try:
+            # Positional inputs (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0): no dict per call.
+            zeros_g = solver.zeros_g
+            out = solver.function(w0, x_init, solver.lbx, solver.ubx, zeros_g, zeros_g, solver.zeros_x, lam)
+        except RuntimeError as exc:  # an evaluation error inside CasADi; a failed solve, not a crash
+            return self._failure(x_init, horizon, w0, time.perf_counter() - start, str(exc))
+        wall = time.perf_counter() - start
+        stats = solver.function.stats()
+        return self._result(x_init, horizon, out, stats, wall)
+
+    def _split(self, w: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+        n, m = self.problem.n, self.problem.m
+        stage_view = w[: (n + m) * horizon].reshape(horizon, n + m)
+        states = np.vstack([stage_view[:, :n], w[(n + m) * horizon :][None, :]])
+        return states, np.array(stage_view[:, n:])
+
+    def _status(self, stats: Mapping[str, Any]) -> tuple[str, bool]:
+        raw = stats.get("return_status", "unknown")
+        if self.options["solver"] == "ipopt":
+            return str(raw), str(raw) in IPOPT_SUCCESS
+        # fatrop's return flag: 0 converged, 1 iteration limit or failed line search, 2 stopped after
+        # acceptable_iter iterations below tol_acceptable (IPOPT's Solved_To_Acceptable_Level).
+        flag = int(stats.get("fatrop", {}).get("return_flag", -1))
+        if flag in FATROP_STATUS:
+            return FATROP_STATUS[flag], True
+        if flag == 1 and self._hit_max_iter(stats):
+            return "Maximum_Iterations_Exceeded", False
+        return f"fatrop_return_flag_{flag}", False
+
+    def _hit_max_iter(self, stats: Mapping[str, Any]) -> bool:
+        return int(stats.get("iter_count", 0)) >= int(self.options["max_iter"])
+
+    def _result(
+        self, x_init: np.ndarray, horizon: int, out: tuple, stats: Mapping[str, Any], wall: float
+    ) -> SolveResult:
+        n = self.problem.n
+        w = np.asarray(out[0]).reshape(-1)
+        states, controls = self._split(w, horizon)
+        multipliers = np.asarray(out[4]).reshape(horizon + 1, n)
+        status, ok = self._status(stats)
+        iterations = int(stats.get("iter_count", -1))
+        message = ""
+        finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(multipliers)))
+        node_costs = (
+            self.problem.trajectory_costs(states, controls) if finite else np.full(horizon + 1, np.nan)
+        )
+        total = float(node_costs.sum())
+        if not (finite and math.isfinite(total)):
+            ok, message = False, "non-finite solution"
+        elif not ok:
+            message = f"solver returned {status}"
+        return SolveResult(
+            x_init=x_init,
+            horizon=horizon,
+            states=states,
+            controls=controls,
+            node_costs=node_costs,
+            total_cost=total,
+            success=ok,
+            status=status,
+            iterations=iterations,
+            wall_time=wall,
+            multipliers=multipliers if finite else None,
+            message=message,
+        )
+
+    def _failure(
+        self, x_init: np.ndarray, horizon: int, w0: np.ndarray, wall: float, why: str
+    ) -> SolveResult:
+        states, controls = self._split(w0, horizon)
+        return SolveResult(
+            x_init=x_init,
+            horizon=horizon,
+            states=states,
+            controls=controls,
+            node_costs=np.full(horizon + 1, np.nan),
+            total_cost=math.nan,
+            success=False,
+            status="Error_In_Evaluation",
+            iterations=0,
+            wall_time=wall,
+            multipliers=None,
+            message=" ".join(why.split())[:300],
+        )
+
+
+def solve_ocp(
+    problem: OptimalControlProblem,
+    to_options: Mapping[str, Any] | None,
+    x_init: Any,
+    horizon: int,
+    warm_states: Any = None,
+    warm_controls: Any = None,
+) -> SolveResult:
+    """One solve with a throwaway optimizer (use TrajectoryOptimizer directly to reuse solvers)."""
+    return TrajectoryOptimizer(problem, to_options).solve(x_init, horizon, warm_states, warm_controls)
