@@ -7,7 +7,6 @@ from pathlib import Path
 import typer
 
 from cacto_cli.app import app, run_command
-from cacto_cli.export.core import export_run
 
 
 @app.command("export")
@@ -26,5 +25,7 @@ def export_command(
 
     Next to each file goes FILE.json: shapes, names, normalization, checkpoint, measured deviation.
     """
+    from cacto_cli.export.core import export_run  # torch loads only when a command needs it
+
     written = run_command(export_run, run_dir, checkpoint, fmt, what, out, report=typer.echo)
     typer.echo(f"wrote {len(written)} files to {written[0].parent}")

@@ -1,16 +1,17 @@
-"""``cacto grid-eval``: TO from every point of an evaluation region; table, CSV, JSON and heat map."""
+"""``cacto grid-eval``: TO from every point of an evaluation region; table, CSV, JSON and heat map.
+
+A CONFIG is evaluated with the naive warm start; a run directory with its actor's rollouts
+(``--warm-start policy|both``), over every checkpoint (``--all-checkpoints``, the learning curve), or
+together with other runs (``--compare``, the paper's Fig. 5). See :mod:`cacto_cli.evaluation.policy`.
+"""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
-import typer
-from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.app import app, run_command
 from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
 from cacto_cli.evaluation.grid import GridResult, evaluate_grid, parse_fix, write_grid_outputs
@@ -35,8 +36,8 @@ def grid_eval_from_config(
     path = Path(config)
     if path.is_dir():
         raise UserInputError(
-            f"{path} is a directory: evaluating a run directory is not available in this version; "
-            "pass a CONFIG.yaml (with --warm-start naive)"
+            f"{path} is a directory but not a cacto run directory (no config.yaml); "
+            "pass a run directory or a CONFIG.yaml"
         )
     if warm_start != "naive":
         raise UserInputError(
@@ -89,43 +90,251 @@ def _json_summary(result: GridResult, paths: dict[str, Path]) -> dict[str, Any]:
     }
 
 
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.5g}"
+    return str(value)
+
+
+def _refuse_for_config(path: Path, **given: Any) -> None:
+    for option, value in given.items():
+        if value:
+            raise UserInputError(f"{option} needs a run directory; {path} is a configuration file")
+
+
+def grid_eval_targets(
+    targets: list[Path],
+    region: str = "hard",
+    warm_start: str | None = None,
+    checkpoint: str | None = None,
+    all_checkpoints: bool = False,
+    compare: bool = False,
+    labels: list[str] | None = None,
+    mesh: float | None = None,
+    fix: list[str] | None = None,
+    workers: int | None = None,
+    overrides: list[str] | None = None,
+    out_dir: Path | None = None,
+    progress: str = "auto",
+) -> tuple[str, Any]:
+    """Dispatch ``grid-eval`` on its paths: ('config', (GridResult, files)), ('run', RunGridOutcome),
+    ('curve', (points, files)) or ('compare', CompareOutcome)."""
+    if warm_start is not None and warm_start not in WARM_STARTS:
+        raise UserInputError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {warm_start!r}")
+    if labels and not compare:
+        raise UserInputError("--label names the groups of --compare; add --compare")
+    if compare:
+        if checkpoint is not None:
+            raise UserInputError("--compare uses every checkpoint of each run; drop --checkpoint")
+        if warm_start == "naive":
+            raise UserInputError("--compare compares policies; --warm-start naive has no learning curve")
+        if overrides:
+            raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
+        first = targets[0] if targets else None
+        state_names = open_run(first).system.state_names if first is not None else ()
+        fixed = parse_fix(fix, tuple(state_names)) if fix else {}
+        return "compare", compare_runs(targets, labels, region, mesh, fixed, workers, out_dir, progress)
+    if not targets:
+        raise UserInputError("missing RUN_DIR or CONFIG")
+    if len(targets) > 1:
+        raise UserInputError(f"{len(targets)} paths given: several run directories need --compare")
+    path = targets[0]
+    if not is_run_dir(path):
+        _refuse_for_config(
+            path, **{"--checkpoint": checkpoint is not None, "--all-checkpoints": all_checkpoints}
+        )
+        return "config", grid_eval_from_config(
+            path, region, warm_start or "naive", mesh, fix, workers, overrides, out_dir, progress
+        )
+    if overrides:
+        raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
+    fixed = parse_fix(fix, tuple(open_run(path).system.state_names))
+    if all_checkpoints:
+        if checkpoint is not None:
+            raise UserInputError("--all-checkpoints evaluates every checkpoint; drop --checkpoint")
+        if warm_start == "naive":
+            raise UserInputError("--all-checkpoints evaluates the policies; use --warm-start policy or both")
+        return "curve", learning_curve_run(path, region, mesh, fixed, workers, out_dir, progress)
+    outcome = grid_eval_run(
+        path, region, warm_start or "policy", checkpoint or "latest", mesh, fixed, workers, out_dir, progress
+    )
+    return "run", outcome
+
+
+def _run_tables(outcome: RunGridOutcome) -> list[Table]:
+    checkpoint = outcome.checkpoint
+    where = (
+        "" if checkpoint is None else f", checkpoint {checkpoint.name} ({checkpoint.to_episodes} TO episodes)"
+    )
+    table = Table(title=f"{outcome.run_dir.name} / {outcome.region} grid{where}")
+    columns = ("warm start", "points", "mean", "median", "q1", "q3", "min", "max", "failures")
+    for column in columns:
+        table.add_column(column, justify="right")
+    for label, result in (("naive", outcome.naive), ("policy", outcome.policy and outcome.policy.result)):
+        if result is None:
+            continue
+        s = result.summary
+        cells = [_fmt(s[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
+        table.add_row(label, str(s["points"]), *cells, str(s["failures"]))
+    tables = [table]
+    gain = outcome.improvement
+    if gain is not None:
+        detail = Table(title="policy vs naive warm start, per point")
+        for column in ("improved", "worse", "same", "policy failed", "naive failed", "mean Δ", "median Δ"):
+            detail.add_column(column, justify="right")
+        detail.add_row(
+            f"{gain['improved']} / {gain['points']}",
+            str(gain["worse"]),
+            str(gain["same"]),
+            str(gain["policy_failures"]),
+            str(gain["naive_failures"]),
+            _fmt(gain["mean_difference"]),
+            _fmt(gain["median_difference"]),
+        )
+        tables.append(detail)
+    return tables
+
+
+def _curve_table(points: list[CurvePoint]) -> Table:
+    table = Table(title="learning curve")
+    for column in (
+        "checkpoint",
+        "updates",
+        "TO episodes",
+        "mean",
+        "median",
+        "failures",
+        "improved",
+        "cached",
+    ):
+        table.add_column(column, justify="right")
+    for p in points:
+        gain = p.improvement or {}
+        table.add_row(
+            p.checkpoint,
+            str(p.updates),
+            str(p.to_episodes),
+            _fmt(p.summary.get("mean")),
+            _fmt(p.summary.get("median")),
+            str(p.summary.get("failures")),
+            _fmt(gain.get("improved")),
+            "yes" if p.cached else "no",
+        )
+    return table
+
+
+def _compare_table(outcome: CompareOutcome) -> Table:
+    table = Table(title=f"{outcome.region} region mean cost across runs")
+    for column in ("group", "TO episodes", "median", "q1", "q3", "runs"):
+        table.add_column(column, justify="right")
+    for row in outcome.rows:
+        table.add_row(
+            row["group"],
+            str(row["to_episodes"]),
+            *(_fmt(row[k]) for k in ("median", "q1", "q3")),
+            str(row["runs"]),
+        )
+    return table
+
+
 @app.command("grid-eval")
 def grid_eval_command(
-    config: Path = typer.Argument(..., help="Configuration YAML (run directories arrive with training)."),
+    targets: list[Path] = typer.Argument(
+        None,
+        help="A CONFIG.yaml (naive warm start), a run directory, or several run directories with --compare.",
+        metavar="RUN_DIR_OR_CONFIG...",
+        show_default=False,
+    ),
     region: str = typer.Option("hard", "--region", help="Evaluation region (e.g. hard, full)."),
-    warm_start: str = typer.Option(
-        "naive", "--warm-start", help="naive (states x0, controls 0); policy|both need a run directory."
+    warm_start: str | None = typer.Option(
+        None,
+        "--warm-start",
+        help="naive (states x0, controls 0), policy (the actor's rollouts) or both; "
+        "default policy for a run directory, naive for a CONFIG.",
+        show_default=False,
+    ),
+    checkpoint: str | None = typer.Option(
+        None, "--checkpoint", help="Checkpoint of the run: its number of updates or 'latest' (default)."
+    ),
+    all_checkpoints: bool = typer.Option(
+        False, "--all-checkpoints", help="Evaluate every checkpoint (cached): the learning curve."
+    ),
+    compare: bool = typer.Option(
+        False, "--compare", help="Compare several runs: median and quartiles of their learning curves."
+    ),
+    labels: list[str] = typer.Option(
+        None, "--label", help="With --compare: group runs by name, NAME=RUN[,NAME=RUN...] (repeatable)."
     ),
     mesh: float | None = typer.Option(None, "--mesh", help="Grid spacing (default: the region's mesh)."),
     fix: list[str] = typer.Option(None, "--fix", help="Fix a non-axis state: NAME=VALUE (repeatable)."),
     workers: int | None = typer.Option(
         None, "--workers", help="TO worker processes (default: executor.workers)."
     ),
-    overrides: list[str] = typer.Option(None, "--set", help="Override a config key: KEY=VALUE (repeatable)."),
+    overrides: list[str] = typer.Option(
+        None, "--set", help="Override a key of a CONFIG: KEY=VALUE (repeatable)."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary and file paths as JSON."),
     out: Path | None = typer.Option(
-        None, "--out", help="Output directory (default grid_<config>_<region>/)."
+        None,
+        "--out",
+        help="Output directory (default: grid_<config>_<region>/, RUN_DIR/eval/<checkpoint>/<region>/, "
+        "RUN_DIR/eval/ for --all-checkpoints, compare_<region>/ for --compare).",
     ),
 ) -> None:
     """Solve TO from every grid point of a region and report the cost distribution.
 
-    Writes grid.csv (one row per point), grid.json (summary and points) and grid.png (heat map of the
-    per-point cost with the obstacles) into the output directory.
+    On a CONFIG: the naive warm start; writes grid.csv, grid.json and grid.png (heat map). On a run
+    directory: the warm start rolled out by the checkpoint's actor (policy), the naive one, or both with
+    the per-point improvement; --all-checkpoints gives the learning curve (mean cost vs TO episodes,
+    results cached in RUN_DIR/eval/cache/); --compare RUN_A RUN_B ... the median and quartiles across
+    runs per group (default groups: the runs' training.k_s).
     """
-    result, paths = run_command(
-        grid_eval_from_config,
-        config,
+    mode, result = run_command(
+        grid_eval_targets,
+        list(targets or []),
         region,
         warm_start,
+        checkpoint,
+        all_checkpoints,
+        compare,
+        list(labels or []),
         mesh,
         list(fix or []),
         workers,
         list(overrides or []),
         out,
     )
-    if as_json:
-        typer.echo(json.dumps(_json_summary(result, paths), indent=2))
-        return
     console = Console(width=max(120, Console().width))
-    console.print(summary_table(result))
-    console.print(f"wrote {paths['csv']}, {paths['json']}, {paths['png']}", highlight=False)
+    if mode == "config":
+        grid, paths = result
+        if as_json:
+            typer.echo(json.dumps(_json_summary(grid, paths), indent=2))
+            return
+        console.print(summary_table(grid))
+        console.print(f"wrote {paths['csv']}, {paths['json']}, {paths['png']}", highlight=False)
+        return
+    if mode == "run":
+        record = result.record()
+        if as_json:
+            typer.echo(json.dumps(record, indent=2))
+            return
+        for table in _run_tables(result):
+            console.print(table)
+        console.print(f"wrote {len(result.files)} files to {result.out_dir}", highlight=False)
+        return
+    if mode == "curve":
+        points, paths = result
+        if as_json:
+            document = {"points": [p.row() for p in points], "files": {k: str(v) for k, v in paths.items()}}
+            typer.echo(json.dumps(document, indent=2))
+            return
+        console.print(_curve_table(points))
+        console.print(f"wrote {paths['csv']}, {paths['json']}, {paths['png']}", highlight=False)
+        return
+    if as_json:
+        typer.echo(json.dumps(result.record(), indent=2))
+        return
+    console.print(_compare_table(result))
+    console.print(f"wrote {result.files['csv']}, {result.files['png']}", highlight=False)

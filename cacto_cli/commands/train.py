@@ -4,15 +4,24 @@ from __future__ import annotations
 
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 
 from cacto_cli.app import app, run_command
 from cacto_cli.config import apply_overrides, build_problem_parts, dump_config, read_yaml, resolve_config
 from cacto_cli.errors import UserInputError
-from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.run_dir import CONFIG_FILE, create_run_dir, default_run_dir, read_run_config
-from cacto_cli.learning.trainer import RESUMABLE_KEYS, TrainOutcome, train
+from cacto_cli.learning.run_dir import (
+    CONFIG_FILE,
+    RESUMABLE_KEYS,
+    create_run_dir,
+    default_run_dir,
+    read_run_config,
+)
+
+if TYPE_CHECKING:
+    from cacto_cli.learning.reporting import Reporter
+    from cacto_cli.learning.trainer import TrainOutcome
 
 RESUME_OVERRIDABLE = {f"{section}.{key}" for section, key in RESUMABLE_KEYS}
 
@@ -28,6 +37,10 @@ def start_training(
     reporter: Reporter | None = None,
 ) -> TrainOutcome:
     """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
+    # torch and the trainer load only when training actually starts (not for other commands).
+    from cacto_cli.learning.reporting import Reporter
+    from cacto_cli.learning.trainer import train
+
     overrides = overrides or []
     reporter = reporter or Reporter()
     if iterations is not None and iterations <= 0:

@@ -15,6 +15,9 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.jsonl"
 BUFFER_FILE = "buffer.h5"
 EVAL_DIR = "eval"
+# Keys that may change when a run is resumed (they do not alter what the run computed so far); the
+# trainer leaves them out of the configuration hash that a checkpoint must match.
+RESUMABLE_KEYS = (("training", "max_updates"), ("training", "device"), ("executor", "workers"))
 
 
 def default_run_dir(config_path: str | os.PathLike[str], seed: int) -> Path:

@@ -27,7 +27,7 @@ from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.rollout import policy_rollout
-from cacto_cli.learning.run_dir import BUFFER_FILE, METRICS_FILE, MetricsLog
+from cacto_cli.learning.run_dir import BUFFER_FILE, METRICS_FILE, RESUMABLE_KEYS, MetricsLog
 from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.storage import capture_rng_states, config_hash, restore_rng_states
@@ -54,10 +54,6 @@ class UpdateStats:
     value_loss: float
     gradient_loss: float
     actor_loss: float
-
-
-# Keys that may change when a run is resumed: they do not alter what the run computed so far.
-RESUMABLE_KEYS = (("training", "max_updates"), ("training", "device"), ("executor", "workers"))
 
 
 def run_config_hash(config: dict[str, Any]) -> str:
