@@ -61,7 +61,7 @@ NUMBER = (int, float)
 
 SCHEMA: dict[str, dict[str, Field]] = {
     "to": {
-        "solver": Field("ipopt", str, choices=("ipopt", "fatrop")),
+        "solver": Field("fatrop", str, choices=("fatrop", "ipopt")),
         "tol": Field(1e-6, NUMBER, _positive, "> 0"),
         "max_iter": Field(1000, int, _positive, "> 0"),
         "print_level": Field(0, int, lambda v: 0 <= v <= 12, "in 0..12"),
@@ -86,8 +86,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "td_steps": Field(50, int, _non_negative, ">= 0"),
         "monte_carlo": Field(False, bool),
         "k_s": Field(1e3, NUMBER, _non_negative, ">= 0"),
-        "reg_l1": Field(1e-2, NUMBER, _non_negative, ">= 0"),
-        "reg_l2": Field(1e-2, NUMBER, _non_negative, ">= 0"),
+        "reg_l1": Field(0.0, NUMBER, _non_negative, ">= 0"),
+        "reg_l2": Field(0.0, NUMBER, _non_negative, ">= 0"),
         "prioritized": Field(False, bool),
         "prioritized_alpha": Field(0.6, NUMBER, _non_negative, ">= 0"),
         "prioritized_beta": Field(0.4, NUMBER, _non_negative, ">= 0"),
@@ -99,7 +99,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "networks": {
         "critic_type": Field("sine", str, choices=("sine", "elu", "relu", "sine-elu")),
         "critic_hidden": Field([64, 64, 128, 128], list, _positive_int_list, "a list of positive integers"),
-        "omega0": Field(30.0, NUMBER, _positive, "> 0"),
+        "omega0": Field(10.0, NUMBER, _positive, "> 0"),
         "actor_hidden": Field([256, 256], list, _positive_int_list, "a list of positive integers"),
     },
     "executor": {

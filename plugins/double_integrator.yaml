@@ -24,7 +24,7 @@ cost:
   c_prime: 0.1
   scale: 1.0e-5
 to:
-  solver: ipopt
+  solver: fatrop               # structure-exploiting interior point; ipopt (MUMPS) is the alternative
   tol: 1.0e-6
   max_iter: 1000
 training:
@@ -38,13 +38,17 @@ training:
   tau: 1.0e-3
   td_steps: 50
   k_s: 1000.0                  # 0 is plain CACTO
-  reg_l1: 1.0e-2
-  reg_l2: 1.0e-2
+  # The reference uses 1e-2 L1 and L2 on the actor; measured here it drives every actor weight to
+  # ~1e-4 (a zero policy) within the default run, so the default is off (docs/results.md).
+  reg_l1: 0.0
+  reg_l2: 0.0
   checkpoint_every: 5000
 networks:
   critic_type: sine
   critic_hidden: [64, 64, 128, 128]
-  omega0: 30.0
+  # SIREN frequency. The reference's 30 leaves the critic unable to fit the TO values on this task
+  # (value loss 4e3 vs 1.4e2 with 10 after the default run, docs/results.md).
+  omega0: 10.0
   actor_hidden: [256, 256]
 executor:
   workers: 2

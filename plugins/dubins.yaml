@@ -23,7 +23,7 @@ cost:
   c_prime: 0.1
   scale: 1.0e-5
 to:
-  solver: ipopt
+  solver: fatrop               # structure-exploiting interior point; ipopt (MUMPS) is the alternative
   tol: 1.0e-6
   max_iter: 1000
 training:
@@ -37,8 +37,10 @@ training:
   tau: 1.0e-3
   td_steps: 125
   k_s: 1000.0
-  reg_l1: 1.0e-2
-  reg_l2: 1.0e-2
+  # The reference uses 1e-2 L1 and L2 on the actor; measured here it drives every actor weight to
+  # ~1e-4 (a zero policy) within the default run, so the default is off (docs/results.md).
+  reg_l1: 0.0
+  reg_l2: 0.0
   checkpoint_every: 10000
 executor:
   workers: 2

@@ -80,10 +80,12 @@ def test_double_integrator_yaml_carries_reference_defaults() -> None:
     assert training["tau"] == 1e-3
     assert training["td_steps"] == 50
     assert training["k_s"] == 1e3
-    assert training["reg_l1"] == training["reg_l2"] == 1e-2
+    # Two deliberate departures from the reference, measured in docs/results.md: no actor
+    # regularization (1e-2 collapses the actor) and SIREN omega0 10 (30 leaves the critic unfit).
+    assert training["reg_l1"] == training["reg_l2"] == 0.0
     assert data["networks"]["critic_type"] == "sine"
     assert data["networks"]["critic_hidden"] == [64, 64, 128, 128]
-    assert data["networks"]["omega0"] == 30.0
+    assert data["networks"]["omega0"] == 10.0
     assert data["networks"]["actor_hidden"] == [256, 256]
 
 
@@ -118,7 +120,7 @@ def test_empty_sections_and_numbers_are_normalized(tmp_path: Path) -> None:
     assert data["training"]["k_s"] == 0.0 and isinstance(data["training"]["k_s"], float)
     # YAML 1.1 would read 1e-3 as a string; the loader reads it as the number a user means.
     assert data["training"]["lr_actor"] == 1e-3
-    assert data["to"]["solver"] == "ipopt"
+    assert data["to"]["solver"] == "fatrop"
 
 
 def test_resolved_config_round_trips(tmp_path: Path) -> None:

@@ -331,7 +331,7 @@ class Trainer:
         self.counters.to_episodes += len(tasks)
         self.counters.to_failures += failures
         self.counters.to_done = 1
-        vx_time = float(sum(getattr(r, "value_gradient_time", 0.0) for r in results))
+        vx_time = float(sum(r.value_gradient_time for r in results))
         return {
             "to_failures_iteration": failures,
             "mean_to_cost": float(np.mean(costs)) if costs else math.nan,

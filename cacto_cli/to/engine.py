@@ -57,6 +57,7 @@ class SolveResult:
     multipliers: np.ndarray | None = None
     message: str = ""
     value_gradient: np.ndarray | None = field(default=None)
+    value_gradient_time: float = 0.0  # seconds of the DDP backward pass, when it ran
     tag: int | None = None
 
 

@@ -14,6 +14,7 @@ import math
 import multiprocessing
 import os
 import sys
+import time
 from collections.abc import Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -56,7 +57,9 @@ class _Worker:
             # A bad warm start (e.g. a diverged policy rollout) fails this task only: the phase goes on.
             result = _rejected(task, self.problem, str(exc))
         if with_value_gradient and result.success:
+            started = time.perf_counter()
             result.value_gradient = value_gradient(self.problem, result.states, result.controls)
+            result.value_gradient_time = time.perf_counter() - started
         result.tag = task.tag
         return result
 
