@@ -62,7 +62,7 @@ def run_command(fn, *args, **kwargs):
 
 
 # Command modules register themselves on ``app`` when imported.
-from cacto_cli.commands import export, grid_eval, solve, systems, train  # noqa: E402,F401
+from cacto_cli.commands import evaluate, export, grid_eval, solve, systems, train  # noqa: E402,F401
 
 
 def main() -> None:

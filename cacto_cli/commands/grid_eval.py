@@ -7,16 +7,29 @@ together with other runs (``--compare``, the paper's Fig. 5). See :mod:`cacto_cl
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import typer
+from rich.console import Console
 from rich.table import Table
 
+from cacto_cli.app import app, run_command
 from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
-from cacto_cli.evaluation.grid import GridResult, evaluate_grid, parse_fix, write_grid_outputs
+from cacto_cli.evaluation.grid import (
+    WARM_STARTS,
+    GridResult,
+    evaluate_grid,
+    is_run_dir,
+    parse_fix,
+    write_grid_outputs,
+)
 
-WARM_STARTS = ("naive", "policy", "both")
+if TYPE_CHECKING:
+    from cacto_cli.evaluation.curves import CompareOutcome, CurvePoint
+    from cacto_cli.evaluation.policy import RunGridOutcome
 
 
 def grid_eval_from_config(
@@ -98,12 +111,6 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _refuse_for_config(path: Path, **given: Any) -> None:
-    for option, value in given.items():
-        if value:
-            raise UserInputError(f"{option} needs a run directory; {path} is a configuration file")
-
-
 def grid_eval_targets(
     targets: list[Path],
     region: str = "hard",
@@ -121,6 +128,10 @@ def grid_eval_targets(
 ) -> tuple[str, Any]:
     """Dispatch ``grid-eval`` on its paths: ('config', (GridResult, files)), ('run', RunGridOutcome),
     ('curve', (points, files)) or ('compare', CompareOutcome)."""
+    # torch (networks, rollouts) loads only here, not when the CLI or a spawned TO worker starts.
+    from cacto_cli.evaluation.curves import compare_runs, learning_curve_run, parse_labels
+    from cacto_cli.evaluation.policy import grid_eval_run, open_run
+
     if warm_start is not None and warm_start not in WARM_STARTS:
         raise UserInputError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {warm_start!r}")
     if labels and not compare:
@@ -132,9 +143,8 @@ def grid_eval_targets(
             raise UserInputError("--compare compares policies; --warm-start naive has no learning curve")
         if overrides:
             raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
-        first = targets[0] if targets else None
-        state_names = open_run(first).system.state_names if first is not None else ()
-        fixed = parse_fix(fix, tuple(state_names)) if fix else {}
+        first = targets[0] if targets else next((run for _name, run in parse_labels(labels)), None)
+        fixed = parse_fix(fix, tuple(open_run(first).system.state_names)) if fix and first else {}
         return "compare", compare_runs(targets, labels, region, mesh, fixed, workers, out_dir, progress)
     if not targets:
         raise UserInputError("missing RUN_DIR or CONFIG")
@@ -142,9 +152,9 @@ def grid_eval_targets(
         raise UserInputError(f"{len(targets)} paths given: several run directories need --compare")
     path = targets[0]
     if not is_run_dir(path):
-        _refuse_for_config(
-            path, **{"--checkpoint": checkpoint is not None, "--all-checkpoints": all_checkpoints}
-        )
+        if checkpoint is not None or all_checkpoints:
+            option = "--checkpoint" if checkpoint is not None else "--all-checkpoints"
+            raise UserInputError(f"{option} needs a run directory; {path} is a configuration file")
         return "config", grid_eval_from_config(
             path, region, warm_start or "naive", mesh, fix, workers, overrides, out_dir, progress
         )

@@ -24,11 +24,13 @@ from cacto_cli.evaluation.policy import (
     PolicyCheckpoint,
     PolicyWarmStart,
     make_dir,
-    resolve_workers,
     open_run,
+    outcome_of,
     read_policy,
     require_checkpoints,
+    resolve_workers,
     rollout_costs,
+    single_threaded_torch,
 )
 from cacto_cli.learning.networks import value_and_state_gradient
 from cacto_cli.learning.run_dir import EVAL_DIR
@@ -69,6 +71,7 @@ class EvaluateOutcome:
                     "to_policy_status": p.status,
                     "to_naive_cost": _finite(n.total_cost) if n.success else None,
                     "to_naive_status": n.status,
+                    "outcome": outcome_of(n.total_cost, n.success, p.total_cost, p.success),
                 }
             )
         return out
@@ -158,7 +161,12 @@ def toy_figures(
     out = outcome.out_dir
     files = {
         "value_png": plot_toy_value(
-            xs, critic_v, _costs(naive), _costs(policy), out / "value.png", f"{system.name}: V at t = 0 ({name})"
+            xs,
+            critic_v,
+            _costs(naive),
+            _costs(policy),
+            out / "value.png",
+            f"{system.name}: V at t = 0 ({name})",
         ),
         "value_gradient_png": plot_toy_gradient(
             xs,
@@ -169,7 +177,12 @@ def toy_figures(
             f"{system.name}: V_x at t = 0 ({name})",
         ),
         "policy_png": plot_toy_policy(
-            xs, actor_u, _u0(naive), _u0(policy), out / "policy.png", f"{system.name}: policy at t = 0 ({name})"
+            xs,
+            actor_u,
+            _u0(naive),
+            _u0(policy),
+            out / "policy.png",
+            f"{system.name}: policy at t = 0 ({name})",
         ),
     }
     columns = {
@@ -209,6 +222,7 @@ def evaluate_run(
     from cacto_cli.evaluation.figures import plot_rollouts
     from cacto_cli.export.core import select_checkpoint
 
+    single_threaded_torch()
     run = Path(run_dir)
     loaded = open_run(run)
     system = loaded.system
@@ -230,12 +244,20 @@ def evaluate_run(
         if system.n == 1:
             outcome.files.update(toy_figures(outcome, loaded, pool, warm, toy_points))
     items = [
-        (states[i], rollout_states[i], policy[i].states if policy[i].success else None, costs[i], policy[i].total_cost)
+        (
+            states[i],
+            rollout_states[i],
+            policy[i].states if policy[i].success else None,
+            costs[i],
+            policy[i].total_cost,
+        )
         for i in range(len(states))
     ]
     naive_states = [r.states if r.success else None for r in naive]
     title = f"{system.name}: policy rollouts, TO from them and from the naive guess ({chosen.name})"
-    outcome.files["trajectories_png"] = plot_rollouts(loaded, items, out / "trajectories.png", title, naive_states)
+    outcome.files["trajectories_png"] = plot_rollouts(
+        loaded, items, out / "trajectories.png", title, naive_states
+    )
     outcome.files["csv"] = out / "evaluate.csv"
     with outcome.files["csv"].open("w", newline="") as handle:
         writer = csv.writer(handle)
@@ -246,10 +268,7 @@ def evaluate_run(
                 [
                     row["index"],
                     *(repr(v) for v in row["x0"]),
-                    *(
-                        "" if row[k] is None else repr(row[k])
-                        for k in ("rollout_cost", "to_policy_cost")
-                    ),
+                    *("" if row[k] is None else repr(row[k]) for k in ("rollout_cost", "to_policy_cost")),
                     row["to_policy_status"],
                     "" if row["to_naive_cost"] is None else repr(row["to_naive_cost"]),
                     row["to_naive_status"],

@@ -20,10 +20,27 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.config import LoadedConfig
+from cacto_cli.contracts import Region
 from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.learning.run_dir import CONFIG_FILE
 from cacto_cli.to.runner import OCPTask, TOPool
 
 WarmStartFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+WARM_STARTS = ("naive", "policy", "both")
+
+
+def is_run_dir(path: Path) -> bool:
+    """Whether ``path`` is a training run directory (a folder holding config.yaml) rather than a CONFIG."""
+    return path.is_dir() and (path / CONFIG_FILE).is_file()
+
+
+def check_region(loaded: LoadedConfig, region_name: str, where: str = "") -> Region:
+    """The named region; an unknown name is a UserInputError naming the valid ones (``where``: prefix)."""
+    if region_name not in loaded.regions:
+        valid = ", ".join(sorted(loaded.regions)) or "none"
+        prefix = f"{where}: " if where else ""
+        raise UserInputError(f"{prefix}--region: unknown region {region_name!r}; valid regions: {valid}")
+    return loaded.regions[region_name]
 
 
 @dataclass
@@ -139,10 +156,7 @@ def evaluate_grid(
     ``pool``: an open TOPool of this configuration to reuse (e.g. across checkpoints); by default one
     is started for this call. ``solutions`` of the result keeps each point's (states, controls).
     """
-    if region_name not in loaded.regions:
-        valid = ", ".join(sorted(loaded.regions)) or "none"
-        raise UserInputError(f"--region: unknown region {region_name!r}; valid regions: {valid}")
-    region = loaded.regions[region_name]
+    region = check_region(loaded, region_name)
     if mesh is not None and not (math.isfinite(mesh) and mesh > 0):
         raise UserInputError(f"--mesh: must be a positive number, got {mesh}")
     fix = dict(fix or {})

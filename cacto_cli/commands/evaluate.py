@@ -1,0 +1,87 @@
+"""``cacto evaluate``: a checkpoint's policy from a few initial states: rollout, TO from it, naive TO."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from cacto_cli.app import app, run_command
+
+if TYPE_CHECKING:
+    from cacto_cli.evaluation.evaluate import EvaluateOutcome
+
+
+def _evaluate(*args: Any, **kwargs: Any) -> EvaluateOutcome:
+    """:func:`cacto_cli.evaluation.evaluate.evaluate_run`, imported on use (it loads torch)."""
+    from cacto_cli.evaluation.evaluate import evaluate_run
+
+    return evaluate_run(*args, **kwargs)
+
+
+def _fmt(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.5g}"
+
+
+def evaluate_table(outcome: EvaluateOutcome) -> Table:
+    """Rich table: one row per initial state."""
+    checkpoint = outcome.checkpoint
+    table = Table(
+        title=f"{outcome.system}: checkpoint {checkpoint.name} "
+        f"({checkpoint.updates} updates, {checkpoint.to_episodes} TO episodes)"
+    )
+    for column in ("x0", "rollout cost", "TO from policy", "TO from naive", "policy − naive", "outcome"):
+        table.add_column(column, justify="right")
+    for row in outcome.rows():
+        policy, naive = row["to_policy_cost"], row["to_naive_cost"]
+        diff = None if policy is None or naive is None else policy - naive
+        table.add_row(
+            "(" + ", ".join(f"{v:g}" for v in row["x0"]) + ")",
+            _fmt(row["rollout_cost"]),
+            _fmt(policy) if policy is not None else f"failed ({row['to_policy_status']})",
+            _fmt(naive) if naive is not None else f"failed ({row['to_naive_status']})",
+            _fmt(diff),
+            row["outcome"],
+        )
+    return table
+
+
+@app.command("evaluate")
+def evaluate_command(
+    run_dir: Path = typer.Argument(..., help="Run directory (from cacto train)."),
+    checkpoint: str = typer.Option(
+        "latest", "--checkpoint", help="Checkpoint: its number of updates or 'latest'."
+    ),
+    x0: list[str] = typer.Option(
+        None,
+        "--x0",
+        help="Initial state v1,v2,... (repeatable; default: the system's evaluation states).",
+    ),
+    workers: int | None = typer.Option(
+        None, "--workers", help="TO worker processes (default: executor.workers)."
+    ),
+    as_json: bool = typer.Option(False, "--json", help="Print the results and file paths as JSON."),
+    out: Path | None = typer.Option(
+        None, "--out", help="Output directory (default RUN_DIR/eval/<checkpoint>/evaluate/)."
+    ),
+) -> None:
+    """Evaluate a checkpoint's policy: rollout cost, TO from the rollout, TO from the naive guess.
+
+    From each initial state (t = 0, full horizon): the cost of the pure policy rollout (running costs
+    plus terminal cost), of TO warm-started by it, and of TO from the naive warm start.
+
+    Writes evaluate.csv, evaluate.json and trajectories.png (over the cost landscape with the obstacles);
+    for a 1-D system also value.png (critic V vs the TO cost-to-go), value_gradient.png (critic ∂V/∂x vs
+    the DDP V_x(0)), policy.png (π(x, 0)) and toy.csv over a fine x grid.
+    """
+    outcome = run_command(_evaluate, run_dir, checkpoint, list(x0 or []), workers, out)
+    if as_json:
+        typer.echo(json.dumps(outcome.record(), indent=2))
+        return
+    console = Console(width=max(120, Console().width))
+    console.print(evaluate_table(outcome))
+    console.print(f"wrote {len(outcome.files)} files to {outcome.out_dir}", highlight=False)

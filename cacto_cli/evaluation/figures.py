@@ -1,0 +1,293 @@
+"""Figures of a run's evaluation: policy rollouts and TO solutions over the cost landscape, the
+per-point cost difference policy − naive, learning curves, the multi-run comparison (Fig. 5) and the
+1-D toy problem's V, V_x and policy plots. Files only (Agg backend).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from cacto_cli.evaluation.plots import _pyplot, draw_landscape, end_effector_path
+
+if TYPE_CHECKING:
+    from cacto_cli.config import LoadedConfig
+    from cacto_cli.evaluation.curves import CurvePoint
+    from cacto_cli.evaluation.grid import GridResult
+
+# (x0, rollout states, optimized states, rollout cost, optimized cost); optimized may be None.
+RolloutItem = tuple[np.ndarray, np.ndarray, np.ndarray | None, float, float]
+
+
+def _save(fig: Any, path: str | Path) -> Path:
+    plt = _pyplot()
+    fig.tight_layout()
+    target = Path(path)
+    fig.savefig(target)
+    plt.close(fig)
+    return target
+
+
+def _fmt(value: float) -> str:
+    return f"{value:.4g}" if np.isfinite(value) else "n/a"
+
+
+def _finite_rows(positions: np.ndarray) -> np.ndarray:
+    return positions[np.all(np.isfinite(positions), axis=1)]
+
+
+def _style_key(ax: Any, with_naive: bool) -> None:
+    """Legend entries for the line styles (colours stand for the starts)."""
+    ax.plot([], [], "--", color="black", linewidth=1.1, label="policy rollout")
+    ax.plot([], [], "-", color="black", linewidth=1.8, label="TO from the rollout")
+    if with_naive:
+        ax.plot([], [], ":", color="black", linewidth=1.1, label="TO from the naive guess")
+
+
+def plot_rollouts(
+    loaded: LoadedConfig,
+    items: Sequence[RolloutItem],
+    path: str | Path,
+    title: str,
+    naive: Sequence[np.ndarray | None] | None = None,
+) -> Path:
+    """Policy rollouts (dashed) and the TO solutions warm-started by them (solid), one colour per start.
+
+    Planar systems: end-effector paths over the cost landscape with the obstacles and the goal. 1-D
+    systems: the state against time. ``naive`` optionally adds the naive-warm-start solutions (dotted).
+    """
+    plt = _pyplot()
+    system, cost = loaded.system, loaded.cost
+    colours = plt.get_cmap("tab10")
+    fig, ax = plt.subplots(figsize=(8, 6.5) if system.n > 1 else (8, 5), dpi=110)
+    naive = list(naive) if naive is not None else [None] * len(items)
+    if system.n == 1:
+        for k, ((x0, rollout, optimized, c_roll, c_opt), other) in enumerate(zip(items, naive, strict=True)):
+            times = system.dt * np.arange(len(rollout))
+            colour = colours(k % 10)
+            ax.plot(times, rollout[:, 0], "--", color=colour, linewidth=1.1)
+            if optimized is not None:
+                ax.plot(times, optimized[:, 0], "-", color=colour, linewidth=1.8)
+            if other is not None:
+                ax.plot(times, other[:, 0], ":", color=colour, linewidth=1.1)
+            label = f"x0={x0[0]:g}: rollout {_fmt(c_roll)} → TO {_fmt(c_opt)}"
+            ax.plot([], [], "-", color=colour, label=label)
+        _style_key(ax, any(o is not None for o in naive))
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(system.state_names[0])
+        ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7)
+    else:
+        paths = []
+        for x0, rollout, optimized, c_roll, c_opt in items:
+            paths.append(
+                (
+                    end_effector_path(system, x0[None, :])[0],
+                    _finite_rows(end_effector_path(system, rollout)),
+                    None if optimized is None else end_effector_path(system, optimized),
+                    c_roll,
+                    c_opt,
+                )
+            )
+        others = [None if s is None else end_effector_path(system, s) for s in naive]
+        lo = np.array([float(system.sampling_low[0]), float(system.sampling_low[1])])
+        hi = np.array([float(system.sampling_high[0]), float(system.sampling_high[1])])
+        # The view: the sampling box, widened to what the solutions reach (rollouts may fly off).
+        reached = [p[2] for p in paths if p[2] is not None] + [p[0][None, :] for p in paths]
+        stacked = np.vstack(reached)
+        lo, hi = np.minimum(lo, stacked.min(axis=0)) - 1.0, np.maximum(hi, stacked.max(axis=0)) + 1.0
+        xlim, ylim = (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
+        draw_landscape(ax, cost, xlim, ylim)
+        if cost.draw is not None:
+            cost.draw(ax)
+        for k, ((start, rollout, optimized, c_roll, c_opt), other) in enumerate(
+            zip(paths, others, strict=True)
+        ):
+            colour = colours(k % 10)
+            if len(rollout):
+                ax.plot(rollout[:, 0], rollout[:, 1], "--", color=colour, linewidth=1.1)
+            if optimized is not None:
+                ax.plot(optimized[:, 0], optimized[:, 1], "-", color=colour, linewidth=1.8)
+            if other is not None:
+                ax.plot(other[:, 0], other[:, 1], ":", color=colour, linewidth=1.1)
+            ax.plot(start[0], start[1], "o", color=colour, markeredgecolor="black", markersize=6)
+            ax.plot([], [], "-", color=colour, label=f"rollout {_fmt(c_roll)} → TO {_fmt(c_opt)}")
+        _style_key(ax, any(o is not None for o in others))
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal")
+        ax.set_xlabel("p_x")
+        ax.set_ylabel("p_y")
+        ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_difference(naive: GridResult, policy: GridResult, outcomes: Sequence[str], path: str | Path) -> Path:
+    """Heat map of the per-point cost difference policy − naive (blue: the policy found lower costs).
+
+    Points whose ``outcomes`` entry is ``same`` (equal up to round-off) show as 0; failures are blank.
+    """
+    plt = _pyplot()
+    ok = naive.successes & policy.successes & np.isfinite(naive.costs) & np.isfinite(policy.costs)
+    same = np.array([o == "same" for o in outcomes], dtype=bool)
+    diff = np.where(ok, np.where(same, 0.0, policy.costs - naive.costs), np.nan)
+    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
+    title = f"{policy.system} / {policy.region}: TO cost with policy − naive warm start"
+    if len(policy.axes) == 1:
+        values = policy.axis_values[0]
+        ax.axhline(0.0, color="0.5", linewidth=0.8)
+        ax.plot(values, diff, "o-", color="tab:blue", markersize=3)
+        ax.set_xlabel(policy.axes[0])
+        ax.set_ylabel("cost difference")
+    else:
+        xs, ys = policy.axis_values
+        grid = diff.reshape(len(xs), len(ys)).T
+        finite = grid[np.isfinite(grid)]
+        bound = float(np.max(np.abs(finite))) if finite.size and np.max(np.abs(finite)) > 0 else 1.0
+        mesh = policy.mesh
+        extent = (xs[0] - mesh / 2, xs[-1] + mesh / 2, ys[0] - mesh / 2, ys[-1] + mesh / 2)
+        image = ax.imshow(
+            np.ma.masked_invalid(grid),
+            origin="lower",
+            extent=extent,
+            cmap="coolwarm",
+            vmin=-bound,
+            vmax=bound,
+            interpolation="nearest",
+        )
+        fig.colorbar(image, ax=ax, label="policy − naive")
+        if tuple(policy.axes) == ("x", "y") and policy.cost is not None and policy.cost.draw is not None:
+            policy.cost.draw(ax)
+        ax.set_xlim(extent[0] - 1, extent[1] + 1)
+        ax.set_ylim(extent[2] - 1, extent[3] + 1)
+        ax.set_aspect("equal")
+        ax.set_xlabel(policy.axes[0])
+        ax.set_ylabel(policy.axes[1])
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: str) -> Path:
+    """Region mean cost against TO episodes; the naive warm start as the 0-episode point and a line."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    naive = [p for p in points if p.warm_start == "naive" and p.summary.get("mean") is not None]
+    policy = sorted(
+        (p for p in points if p.warm_start == "policy" and p.summary.get("mean") is not None),
+        key=lambda p: (p.to_episodes, p.updates),
+    )
+    if naive:
+        ax.axhline(
+            naive[0].summary["mean"], color="0.4", linestyle="--", linewidth=1.0, label="naive warm start"
+        )
+    last: dict[int, float] = {p.to_episodes: float(p.summary["mean"]) for p in policy}
+    xs = ([0] if naive else []) + sorted(last)
+    ys = ([float(naive[0].summary["mean"])] if naive else []) + [last[e] for e in sorted(last)]
+    ax.plot(
+        xs, ys, "-", color="tab:blue", linewidth=1.6, label="policy warm start (last checkpoint per count)"
+    )
+    if policy:
+        ax.plot(
+            [p.to_episodes for p in policy],
+            [p.summary["mean"] for p in policy],
+            "o",
+            color="tab:blue",
+            markersize=4,
+            label="checkpoints",
+        )
+    if naive:
+        ax.plot([0], [naive[0].summary["mean"]], "s", color="0.4", markersize=6)
+    ax.set_xlabel("TO episodes")
+    ax.set_ylabel("mean optimal cost over the region")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_compare(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str) -> Path:
+    """The paper's Fig. 5: per group the median across runs, shaded between the quartiles."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    colours = plt.get_cmap("tab10")
+    groups = list(dict.fromkeys(row["group"] for row in rows))
+    for k, group in enumerate(groups):
+        mine = [row for row in rows if row["group"] == group]
+        xs = np.array([row["to_episodes"] for row in mine], dtype=float)
+        colour = colours(k % 10)
+        runs = max(row["runs"] for row in mine)
+        ax.plot(
+            xs,
+            [row["median"] for row in mine],
+            "o-",
+            color=colour,
+            markersize=3,
+            label=f"{group} ({runs} runs)",
+        )
+        ax.fill_between(
+            xs, [row["q1"] for row in mine], [row["q3"] for row in mine], color=colour, alpha=0.25
+        )
+    ax.set_xlabel("TO episodes")
+    ax.set_ylabel("mean optimal cost over the region (median across runs)")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_toy_value(
+    xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
+) -> Path:
+    """1-D: the critic V(x, 0) against the TO cost-to-go from the naive and the policy warm start."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    ax.plot(xs, naive, "o", color="tab:orange", mfc="none", markersize=6, label="TO, naive warm start")
+    ax.plot(xs, policy, ".", color="tab:green", markersize=4, label="TO, policy warm start")
+    ax.plot(xs, critic, "-", color="tab:blue", linewidth=1.6, label="critic V(x, t=0)")
+    ax.set_xlabel("x")
+    ax.set_ylabel("V")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_toy_gradient(
+    xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
+) -> Path:
+    """1-D: the critic's ∂V/∂x at t = 0 against the DDP V_x(0) along the TO solutions."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    ax.axhline(0.0, color="0.7", linewidth=0.8)
+    ax.plot(
+        xs, naive, "o", color="tab:orange", mfc="none", markersize=6, label="DDP V_x(0), naive warm start"
+    )
+    ax.plot(xs, policy, ".", color="tab:green", markersize=4, label="DDP V_x(0), policy warm start")
+    ax.plot(xs, critic, "-", color="tab:blue", linewidth=1.6, label="critic ∂V/∂x (t=0)")
+    ax.set_xlabel("x")
+    ax.set_ylabel("V_x")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
+
+
+def plot_toy_policy(
+    xs: np.ndarray,
+    actor: np.ndarray,
+    naive_u0: np.ndarray,
+    policy_u0: np.ndarray,
+    path: str | Path,
+    title: str,
+) -> Path:
+    """1-D: the policy u = π(x, 0) with the first control of the TO solutions for reference."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
+    ax.axhline(0.0, color="0.7", linewidth=0.8)
+    ax.plot(xs, naive_u0, "o", color="tab:orange", mfc="none", markersize=6, label="TO u_0, naive warm start")
+    ax.plot(xs, policy_u0, ".", color="tab:green", markersize=4, label="TO u_0, policy warm start")
+    ax.plot(xs, actor, "-", color="tab:blue", linewidth=1.6, label="actor π(x, t=0)")
+    ax.set_xlabel("x")
+    ax.set_ylabel("u")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _save(fig, path)
