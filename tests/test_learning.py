@@ -106,7 +106,7 @@ def test_actor_step_lowers_q_towards_known_optimum() -> None:
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    q_end = float(actor_q_values(actor, critic, problem, states).mean())
+    q_end = float(actor_q_values(actor, critic, problem, states).mean().detach())
     # Q(x, a) = w_u a² + (x + dt a)² is minimized by a* = −dt·x / (w_u + dt²).
     x = states[:, 0].numpy()
     a_star = -dt * x / (w_u + dt**2)
