@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from cacto_cli.config import load_config
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.to.engine import TrajectoryOptimizer, solve_ocp
 from cacto_cli.to.runner import OCPTask, TOPool
@@ -171,3 +173,14 @@ def test_runner_bad_warm_start_fails_only_that_task(di: tuple, capsys: pytest.Ca
     assert math.isnan(results[1].total_cost) and results[1].value_gradient is None
     line = capsys.readouterr().err.strip().splitlines()
     assert len(line) == 1 and line[0].startswith("TO test: 3 problems, 2 solved, 1 failed")
+
+
+def test_a_dead_worker_is_an_internal_failure_not_a_hang() -> None:
+    loaded = load_config("plugins/double_integrator.yaml", ["system.horizon=10"])
+    tasks = [OCPTask(x_init=np.array([5.0, 1.0, 0.0, 0.0]), horizon=10) for _ in range(4)]
+    with TOPool(loaded.data, workers=2, progress="off") as pool:
+        assert len(pool.solve_all(tasks, value_gradients=False)) == 4
+        victim = next(iter(pool._pool._processes))
+        os.kill(victim, signal.SIGKILL)
+        with pytest.raises(InternalFailure, match="worker process died"):
+            pool.solve_all(tasks, value_gradients=False)

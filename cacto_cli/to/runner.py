@@ -13,9 +13,12 @@ import ctypes
 import math
 import multiprocessing
 import os
+import signal
 import sys
 import time
 from collections.abc import Iterable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
@@ -24,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.config import load_resolved
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.progress import PhaseProgress, format_rate
 from cacto_cli.to.engine import SolveResult, TrajectoryOptimizer
@@ -121,8 +124,15 @@ def _keep_freed_memory() -> None:
 
 def _init_process(resolved: dict[str, Any]) -> None:
     global _PROCESS_WORKER
+    # Ctrl-C reaches the whole process group; the parent decides how to stop (training finishes
+    # the phase and writes a checkpoint), so a worker must not die of it mid-task.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _keep_freed_memory()
     _PROCESS_WORKER = _Worker(resolved)
+
+
+def _ready() -> bool:
+    return True
 
 
 def _run_in_process(item: tuple[int, OCPTask, bool]) -> tuple[int, SolveResult]:
@@ -147,9 +157,14 @@ class TOPool:
         if self.workers == 1:
             self._local = _Worker(self.resolved)
         else:
+            # An executor rather than multiprocessing.Pool: a worker that dies (killed, out of memory)
+            # breaks the executor with an error, where a Pool would wait for it forever.
             context = multiprocessing.get_context("spawn")
-            with _worker_environment():  # the workers start here, inside the Pool constructor
-                self._pool = context.Pool(self.workers, initializer=_init_process, initargs=(self.resolved,))
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=context, initializer=_init_process, initargs=(self.resolved,)
+            )
+            with _worker_environment():  # the spawn-context workers all start at the first submit
+                self._pool.submit(_ready).result()
         return self
 
     def __exit__(
@@ -160,11 +175,7 @@ class TOPool:
     def close(self, terminate: bool = False) -> None:
         """Stop the workers (at once when ``terminate``, e.g. after an error or Ctrl-C)."""
         if self._pool is not None:
-            if terminate:
-                self._pool.terminate()
-            else:
-                self._pool.close()
-            self._pool.join()
+            self._pool.shutdown(wait=True, cancel_futures=terminate)
             self._pool = None
         self._local = None
 
@@ -184,7 +195,12 @@ class TOPool:
         # Small chunks keep the workers balanced (horizons differ) while amortizing the IPC.
         chunksize = max(1, min(16, math.ceil(len(tasks) / (self.workers * 8))))
         items = [(i, task, with_vx) for i, task in enumerate(tasks)]
-        yield from self._pool.imap_unordered(_run_in_process, items, chunksize=chunksize)
+        try:
+            yield from self._pool.map(_run_in_process, items, chunksize=chunksize)
+        except BrokenProcessPool as exc:
+            raise InternalFailure(
+                "a TO worker process died (killed or out of memory); the TO phase cannot finish"
+            ) from exc
 
     def solve_all(
         self, tasks: Sequence[OCPTask], value_gradients: bool = True, label: str = "TO"
