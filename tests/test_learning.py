@@ -10,7 +10,12 @@ import torch
 from cacto_cli.contracts import Cost, System
 from cacto_cli.learning.networks import Actor, Critic, value_and_state_gradient
 from cacto_cli.learning.targets import critic_loss
-from cacto_cli.learning.trainer import actor_q_values, actor_regularization, updates_for_iteration
+from cacto_cli.learning.trainer import (
+    actor_q_values,
+    actor_regularization,
+    add_regularization_gradient,
+    updates_for_iteration,
+)
 from cacto_cli.problem import OptimalControlProblem
 
 
@@ -143,9 +148,20 @@ def test_actor_regularization_sums_l1_and_l2() -> None:
     actor = Actor(1, 1, [1.0], 1.0, hidden=(4,))
     params = torch.cat([p.detach().flatten() for p in actor.parameters()])
     expected = 0.1 * params.abs().sum() + 0.2 * (params**2).sum()
-    assert float(actor_regularization(actor, 0.1, 0.2)) == pytest.approx(float(expected), rel=1e-6)
+    assert float(actor_regularization(actor, 0.1, 0.2).detach()) == pytest.approx(float(expected), rel=1e-6)
 
 
 def test_update_schedule_repeats_last_entry() -> None:
     schedule = [1000, 4000, 7000]
     assert [updates_for_iteration(schedule, i) for i in range(5)] == [1000, 4000, 7000, 7000, 7000]
+
+
+def test_closed_form_regularization_gradient_equals_autograd() -> None:
+    torch.manual_seed(1)
+    actor = Actor(2, 1, [1.0, 1.0], 1.0, hidden=(8, 8))
+    expected = torch.autograd.grad(actor_regularization(actor, 0.3, 0.05), list(actor.parameters()))
+    for parameter in actor.parameters():
+        parameter.grad = torch.zeros_like(parameter)
+    add_regularization_gradient(actor, 0.3, 0.05)
+    for parameter, grad in zip(actor.parameters(), expected, strict=True):
+        assert torch.allclose(parameter.grad, grad, atol=1e-7)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cacto_cli.config import LoadedConfig, load_resolved
+from cacto_cli.config import LoadedConfig
 from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.learning.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
 from cacto_cli.learning.networks import Actor, Critic
@@ -181,14 +181,11 @@ class StopRequested(Exception):
 class Trainer:
     """A training run bound to a run directory."""
 
-    def __init__(
-        self, loaded: LoadedConfig, run_dir: Path, seed: int, workers: int, reporter: Reporter
-    ) -> None:
+    def __init__(self, loaded: LoadedConfig, run_dir: Path, seed: int, reporter: Reporter) -> None:
         self.loaded = loaded
         self.config = loaded.data
         self.run_dir = run_dir
         self.reporter = reporter
-        self.workers = workers
         self.settings = self.config["training"]
         self.problem = OptimalControlProblem(loaded.system, loaded.cost)
         self.device = select_device(self.settings["device"])
@@ -197,7 +194,6 @@ class Trainer:
         system = loaded.system
         horizon_time = system.horizon * system.dt
         nets = self.config["networks"]
-        torch.manual_seed(seed)
         self.critic = Critic(
             system.n,
             system.state_scale,
@@ -453,7 +449,7 @@ def train(
     """Run (or continue) training in ``run_dir`` until max_updates, a signal or ``max_iterations``."""
     reporter = reporter or Reporter()
     torch.set_num_threads(1)  # small networks: threads cost more than they give, and TO uses the cores
-    trainer = Trainer(loaded, run_dir, seed, workers, reporter)
+    trainer = Trainer(loaded, run_dir, seed, reporter)
     if resume:
         restored = trainer.restore()
         reporter.line(f"resumed from {restored} (update {trainer.counters.updates})")
@@ -494,8 +490,3 @@ def train(
         trainer.stop_signal,
         last_checkpoint,
     )
-
-
-def load_run_config(resolved: dict[str, Any], source: str) -> LoadedConfig:
-    """Rebuild the LoadedConfig of a run directory's stored config."""
-    return load_resolved(resolved, source)
