@@ -11,6 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cacto_cli.app import app, run_command
+from cacto_cli.commands.grid_eval import format_value
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.evaluate import EvaluateOutcome
@@ -21,10 +22,6 @@ def _evaluate(*args: Any, **kwargs: Any) -> EvaluateOutcome:
     from cacto_cli.evaluation.evaluate import evaluate_run
 
     return evaluate_run(*args, **kwargs)
-
-
-def _fmt(value: float | None) -> str:
-    return "n/a" if value is None else f"{value:.5g}"
 
 
 def evaluate_table(outcome: EvaluateOutcome) -> Table:
@@ -41,10 +38,10 @@ def evaluate_table(outcome: EvaluateOutcome) -> Table:
         diff = None if policy is None or naive is None else policy - naive
         table.add_row(
             "(" + ", ".join(f"{v:g}" for v in row["x0"]) + ")",
-            _fmt(row["rollout_cost"]),
-            _fmt(policy) if policy is not None else f"failed ({row['to_policy_status']})",
-            _fmt(naive) if naive is not None else f"failed ({row['to_naive_status']})",
-            _fmt(diff),
+            format_value(row["rollout_cost"]),
+            format_value(policy) if policy is not None else f"failed ({row['to_policy_status']})",
+            format_value(naive) if naive is not None else f"failed ({row['to_naive_status']})",
+            format_value(diff),
             row["outcome"],
         )
     return table

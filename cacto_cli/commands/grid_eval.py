@@ -103,7 +103,8 @@ def _json_summary(result: GridResult, paths: dict[str, Path]) -> dict[str, Any]:
     }
 
 
-def _fmt(value: Any) -> str:
+def format_value(value: Any) -> str:
+    """A table cell: 5 significant digits for floats, n/a for a missing value."""
     if value is None:
         return "n/a"
     if isinstance(value, float):
@@ -186,7 +187,7 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
         if result is None:
             continue
         s = result.summary
-        cells = [_fmt(s[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
+        cells = [format_value(s[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
         table.add_row(label, str(s["points"]), *cells, str(s["failures"]))
     tables = [table]
     gain = outcome.improvement
@@ -200,8 +201,8 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
             str(gain["same"]),
             str(gain["policy_failures"]),
             str(gain["naive_failures"]),
-            _fmt(gain["mean_difference"]),
-            _fmt(gain["median_difference"]),
+            format_value(gain["mean_difference"]),
+            format_value(gain["median_difference"]),
         )
         tables.append(detail)
     return tables
@@ -226,10 +227,10 @@ def _curve_table(points: list[CurvePoint]) -> Table:
             p.checkpoint,
             str(p.updates),
             str(p.to_episodes),
-            _fmt(p.summary.get("mean")),
-            _fmt(p.summary.get("median")),
+            format_value(p.summary.get("mean")),
+            format_value(p.summary.get("median")),
             str(p.summary.get("failures")),
-            _fmt(gain.get("improved")),
+            format_value(gain.get("improved")),
             "yes" if p.cached else "no",
         )
     return table
@@ -243,7 +244,7 @@ def _compare_table(outcome: CompareOutcome) -> Table:
         table.add_row(
             row["group"],
             str(row["to_episodes"]),
-            *(_fmt(row[k]) for k in ("median", "q1", "q3")),
+            *(format_value(row[k]) for k in ("median", "q1", "q3")),
             str(row["runs"]),
         )
     return table
