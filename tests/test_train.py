@@ -185,3 +185,13 @@ def test_sigterm_writes_checkpoint_and_prints_resume_hint(tmp_path: Path) -> Non
     latest = list_checkpoints(run)[-1][0]
     assert latest > 10
     assert load_checkpoint(run / f"checkpoints/{latest:07d}.h5").counters["updates"] == latest
+
+
+def test_cuda_without_a_gpu_is_refused_before_the_run_directory_exists(tmp_path: Path) -> None:
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    run = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), "--set", "training.device=cuda"])
+    assert result.exit_code == 2
+    assert "training.device" in result.output
+    assert not run.exists()

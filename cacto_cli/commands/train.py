@@ -39,7 +39,7 @@ def start_training(
     """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
     # torch and the trainer load only when training actually starts (not for other commands).
     from cacto_cli.learning.reporting import Reporter
-    from cacto_cli.learning.trainer import train
+    from cacto_cli.learning.trainer import select_device, train
 
     overrides = overrides or []
     reporter = reporter or Reporter()
@@ -63,8 +63,9 @@ def start_training(
         loaded = build_problem_parts(resolved, source)
         target = resume
         seed_value = int(resolved["training"]["seed"])
+        select_device(resolved["training"]["device"])  # before the stored config is rewritten
         if overrides:
-            # Extending max_updates changes the stored config; the hash follows it.
+            # Record the new value (these keys are left out of the hash a checkpoint must match).
             dump_config(resolved, resume / CONFIG_FILE)
     else:
         if config is None:
@@ -84,6 +85,7 @@ def start_training(
         loaded = build_problem_parts(resolved, source)
         seed_value = int(resolved["training"]["seed"])
         target = run_dir or default_run_dir(config, seed_value)
+        select_device(resolved["training"]["device"])  # refuse cuda without a GPU before writing anything
         create_run_dir(target, resolved)
     n_workers = workers or int(loaded.data["executor"]["workers"])
     reporter.line(f"run directory: {target}")
