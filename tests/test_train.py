@@ -195,3 +195,29 @@ def test_cuda_without_a_gpu_is_refused_before_the_run_directory_exists(tmp_path:
     assert result.exit_code == 2
     assert "training.device" in result.output
     assert not run.exists()
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        ["training.prioritized=true"],
+        ["training.monte_carlo=true"],
+        ["training.k_s=0"],
+        ["networks.critic_type=elu"],
+        ["networks.critic_type=relu"],
+        ["networks.critic_type=sine-elu"],
+    ],
+    ids=["prioritized", "monte-carlo", "plain-cacto", "elu", "relu", "sine-elu"],
+)
+def test_training_variants_run_to_the_end(tmp_path: Path, options: list[str]) -> None:
+    outcome = start_training(Path(TOY), tmp_path / "run", seed=0, overrides=TINY + options, reporter=QUIET)
+    assert outcome.finished and outcome.updates == 40
+    records = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert np.isfinite(records[-1]["critic_value_loss"])
+    if "training.k_s=0" in options:
+        assert records[-1]["critic_gradient_loss"] == 0.0
+    else:
+        assert records[-1]["critic_gradient_loss"] > 0.0
+    if "training.prioritized=true" in options:
+        buffer = ReplayBuffer.load(tmp_path / "run" / "buffer.h5")
+        assert buffer.prioritized and len(set(buffer.priorities[: buffer.size].round(12))) > 1
