@@ -101,6 +101,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "critic_hidden": Field([64, 64, 128, 128], list, _positive_int_list, "a list of positive integers"),
         "omega0": Field(10.0, NUMBER, _positive, "> 0"),
         "actor_hidden": Field([256, 256], list, _positive_int_list, "a list of positive integers"),
+        "actor_output": Field("linear", str, choices=("linear", "tanh")),
     },
     "executor": {
         "workers": Field(2, int, _positive, "> 0"),

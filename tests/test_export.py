@@ -30,12 +30,13 @@ FORMATS = ("onnx", "torchscript", "pt2", "casadi")
 SUFFIX = {"onnx": ".onnx", "torchscript": ".torchscript.pt", "pt2": ".pt2", "casadi": ".casadi"}
 
 
-def make_run(root: Path, kind: str) -> Path:
+def make_run(root: Path, kind: str, bounded_actor: bool = False) -> Path:
     """A run directory with config.yaml and one checkpoint (random weights, 100 updates)."""
-    run = root / f"run-{kind}"
+    run = root / f"run-{kind}{'-tanh' if bounded_actor else ''}"
     (run / "checkpoints").mkdir(parents=True)
     resolved = resolve_config(read_yaml(QUICKSTART), "x")
     resolved["networks"]["critic_type"] = kind
+    resolved["networks"]["actor_output"] = "tanh" if bounded_actor else "linear"
     dump_config(resolved, run / "config.yaml")
     system = load_resolved(resolved).system
     nets = resolved["networks"]
@@ -49,7 +50,13 @@ def make_run(root: Path, kind: str) -> Path:
         hidden=nets["critic_hidden"],
         omega0=nets["omega0"],
     )
-    actor = Actor(system.n, system.m, system.state_scale, horizon_time, hidden=nets["actor_hidden"])
+    bound = system.control_max if bounded_actor else None
+    actor = Actor(
+        system.n, system.m, system.state_scale, horizon_time, hidden=nets["actor_hidden"], output_bound=bound
+    )
+    if bounded_actor:
+        with torch.no_grad():  # large outputs, so that the tanh saturates on part of the box
+            actor.output.weight.mul_(50.0)
     save_checkpoint(
         checkpoint_path(run, 100),
         actor=actor,
@@ -202,6 +209,19 @@ def critic_jacobian_check(run: Path, path: Path) -> None:
 
 def test_casadi_critic_jacobian_sine(sine_run: Path, exported: dict[str, list[Path]]) -> None:
     critic_jacobian_check(sine_run, sine_run / "export" / "0000100" / "critic.casadi")
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_bounded_actor_exports_match_and_stay_within_bounds(tmp_path: Path, fmt: str) -> None:
+    run = make_run(tmp_path, "sine", bounded_actor=True)
+    written = export_run(run, 100, fmt, "actor", tmp_path / "out")
+    states = random_states(run)
+    got = run_exported(fmt, written[0], states)
+    expected = reference(run, "actor", states)
+    bound = load_resolved(read_yaml(run / "config.yaml")).system.control_max
+    assert np.max(np.abs(got - expected)) <= TOL
+    assert np.all(np.abs(got) <= bound + 1e-6)
+    assert np.mean(np.abs(expected) > 0.99 * bound) > 0.1  # the bound is actually reached
 
 
 def test_casadi_elu_critic(tmp_path: Path) -> None:

@@ -170,3 +170,21 @@ def test_actor_forward_spec_round_trip() -> None:
     rebuilt.load_state_dict(actor.state_dict())
     assert torch.equal(rebuilt(x_aug), out)
     assert np.allclose(rebuilt.normalization.state_scale.numpy(), SCALE)
+
+
+def test_bounded_actor_is_u_max_tanh_and_round_trips() -> None:
+    from cacto_cli.learning.networks import Actor, actor_from_spec
+
+    torch.manual_seed(0)
+    actor = Actor(2, 2, [1.0, 1.0], 1.0, hidden=(8,), output_bound=[2.0, 0.5])
+    with torch.no_grad():
+        actor.output.weight.mul_(100.0)
+    x = torch.rand(64, 3) * 2 - 1
+    out = actor(x)
+    h = actor.normalization(x)
+    raw = actor.output(torch.nn.functional.leaky_relu(actor.linears[0](h), 0.01))
+    assert torch.allclose(out, torch.tensor([2.0, 0.5]) * torch.tanh(raw))
+    assert bool((out.abs() <= torch.tensor([2.0, 0.5])).all())
+    rebuilt = actor_from_spec(actor.spec())
+    rebuilt.load_state_dict(actor.state_dict())
+    assert torch.equal(rebuilt(x), out)

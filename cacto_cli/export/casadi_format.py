@@ -52,7 +52,10 @@ def network_expression(network: Actor | Critic, x_aug: ca.MX) -> ca.MX:
     h = _normalize(network.normalization, x_aug)
     for layer, kind in zip(network.linears, kinds, strict=True):
         h = _activate(kind, _affine(layer, h), omega0)
-    return _affine(network.output, h)
+    out = _affine(network.output, h)
+    if isinstance(network, Actor) and network.bounded:
+        out = _dm(network.output_bound) * ca.tanh(out)
+    return out
 
 
 def casadi_function(network: Actor | Critic, name: str, input_name: str, output_name: str) -> ca.Function:

@@ -168,7 +168,11 @@ def critic_from_spec(spec: dict[str, Any]) -> Critic:
 
 
 class Actor(nn.Module):
-    """Policy π(x̃): LeakyReLU hidden layers and a linear output of shape (B, n_control)."""
+    """Policy π(x̃): LeakyReLU hidden layers and a linear output of shape (B, n_control).
+
+    With ``output_bound`` (one positive value per control) the output is u_max·tanh(·) instead,
+    so the policy never leaves |u| ≤ u_max.
+    """
 
     def __init__(
         self,
@@ -177,6 +181,7 @@ class Actor(nn.Module):
         state_scale: Sequence[float] | np.ndarray | torch.Tensor,
         horizon_time: float,
         hidden: Sequence[int] = (256, 256),
+        output_bound: Sequence[float] | None = None,
     ) -> None:
         super().__init__()
         if n_control <= 0:
@@ -192,6 +197,12 @@ class Actor(nn.Module):
         sizes = (self.n_state + 1, *self.hidden)
         self.linears = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.output = nn.Linear(sizes[-1], self.n_control)
+        self.bounded = output_bound is not None
+        if output_bound is not None:
+            bound = torch.as_tensor(np.asarray(output_bound, dtype=np.float64), dtype=torch.float32)
+            if bound.shape != (self.n_control,) or bool((bound <= 0).any()):
+                raise ValueError(f"output_bound must be {self.n_control} positive values")
+            self.register_buffer("output_bound", bound)
         self.float()
 
     def forward(self, x_aug: torch.Tensor) -> torch.Tensor:
@@ -199,7 +210,10 @@ class Actor(nn.Module):
         h = self.normalization(x_aug)
         for layer in self.linears:
             h = functional.leaky_relu(layer(h), LEAKY_SLOPE)
-        return self.output(h)
+        out = self.output(h)
+        if self.bounded:
+            return self.output_bound * torch.tanh(out)
+        return out
 
     def spec(self) -> dict[str, Any]:
         """JSON-serializable description from which :func:`actor_from_spec` rebuilds the net."""
@@ -210,6 +224,7 @@ class Actor(nn.Module):
             "n_control": self.n_control,
             "state_scale": [float(v) for v in self.normalization.state_scale.tolist()],
             "horizon_time": float(self.normalization.horizon_time.item()),
+            "output_bound": [float(v) for v in self.output_bound.tolist()] if self.bounded else None,
         }
 
 
@@ -223,6 +238,7 @@ def actor_from_spec(spec: dict[str, Any]) -> Actor:
         state_scale=[float(v) for v in spec["state_scale"]],
         horizon_time=float(spec["horizon_time"]),
         hidden=[int(h) for h in spec["hidden"]],
+        output_bound=spec.get("output_bound"),
     )
 
 

@@ -204,7 +204,12 @@ class Trainer:
         ).to(self.device)
         self.target_critic = copy.deepcopy(self.critic)
         self.actor = Actor(
-            system.n, system.m, system.state_scale, horizon_time, hidden=tuple(nets["actor_hidden"])
+            system.n,
+            system.m,
+            system.state_scale,
+            horizon_time,
+            hidden=tuple(nets["actor_hidden"]),
+            output_bound=system.control_max if nets["actor_output"] == "tanh" else None,
         ).to(self.device)
         self.critic_optimizer = make_optimizer(self.critic, self.settings["lr_critic"])
         self.actor_optimizer = make_optimizer(self.actor, self.settings["lr_actor"])
