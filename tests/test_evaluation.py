@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tiny_runs import SMALL_NETS, TINY_TOY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
@@ -29,7 +30,6 @@ from cacto_cli.to.runner import TOPool
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 QUIET = Reporter(quiet=True)
-SMALL_NETS = ["networks.critic_hidden=[16, 16]", "networks.actor_hidden=[16, 16]", "executor.workers=1"]
 # Double integrator, H = 20: two iterations of 4 TO episodes, checkpoints at 10 and 20 updates.
 PLANAR = [
     "system.horizon=20",
@@ -42,17 +42,7 @@ PLANAR = [
     "training.checkpoint_every=10",
     *SMALL_NETS,
 ]
-TOY = [
-    "system.horizon=20",
-    "training.e_update=6",
-    "training.updates_per_iteration=[15, 25]",
-    "training.max_updates=40",
-    "training.batch_size=16",
-    "training.buffer_size=100",
-    "training.td_steps=5",
-    "training.checkpoint_every=10",
-    *SMALL_NETS,
-]
+TOY = TINY_TOY
 CAR = [
     "system.horizon=10",
     "training.e_update=2",

@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 import pytest
 import torch
+from tiny_runs import TINY_TOY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
@@ -24,19 +25,7 @@ from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
 
 TOY = "plugins/single_integrator_1d.yaml"
-TINY = [
-    "system.horizon=20",
-    "training.e_update=6",
-    "training.updates_per_iteration=[15, 25]",
-    "training.max_updates=40",
-    "training.batch_size=16",
-    "training.buffer_size=100",
-    "training.td_steps=5",
-    "training.checkpoint_every=10",
-    "networks.critic_hidden=[16, 16]",
-    "networks.actor_hidden=[16, 16]",
-    "executor.workers=1",
-]
+TINY = TINY_TOY
 QUIET = Reporter(quiet=True)
 
 

@@ -1,0 +1,17 @@
+"""Overrides that shrink a shipped config to a training run of a few seconds (shared by tests)."""
+
+from __future__ import annotations
+
+SMALL_NETS = ["networks.critic_hidden=[16, 16]", "networks.actor_hidden=[16, 16]", "executor.workers=1"]
+# single_integrator_1d, H = 20: iterations of 15 and 25 updates (40 in all), checkpoints every 10.
+TINY_TOY = [
+    "system.horizon=20",
+    "training.e_update=6",
+    "training.updates_per_iteration=[15, 25]",
+    "training.max_updates=40",
+    "training.batch_size=16",
+    "training.buffer_size=100",
+    "training.td_steps=5",
+    "training.checkpoint_every=10",
+    *SMALL_NETS,
+]
