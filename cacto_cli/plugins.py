@@ -23,6 +23,7 @@ from cacto_cli.contracts import (
     CostPlugin,
     PluginContractError,
     PluginOptionError,
+    System,
     SystemPlugin,
     validate_cost,
     validate_system,
@@ -47,6 +48,8 @@ class Registered:
     module: str
     distribution: str
     version: str
+    # A system built with its default options while it was validated (None for costs).
+    default_system: System | None = None
 
 
 @dataclass
@@ -160,17 +163,15 @@ def build_registry(pm: pluggy.PluginManager) -> Registry:
                 f"plugin {label!r}: system {name!r} is already provided by {systems[name].module}"
             )
         try:
-            validate_system(item.build(dict(item.options)))
+            default_system = validate_system(item.build(dict(item.options)))
         except (PluginContractError, PluginOptionError) as exc:
             raise UserInputError(f"plugin {label!r}: system {name!r} refused: {exc}") from exc
         except Exception as exc:
             raise UserInputError(f"plugin {label!r}: system {name!r} failed to build: {exc!r}") from exc
         dist, version = _distribution_of(module.__name__)
-        systems[name] = Registered("system", item, module.__name__, dist, version)
+        systems[name] = Registered("system", item, module.__name__, dist, version, default_system)
     reference = systems.get(REFERENCE_SYSTEM)
-    reference_system = (
-        reference.plugin.build(dict(reference.plugin.options)) if reference is not None else None
-    )
+    reference_system = reference.default_system if reference is not None else None
     for module, label, item in _collect(pm, "cacto_register_costs", "cost"):
         name = getattr(item, "name", repr(item))
         if not isinstance(item, CostPlugin):

@@ -17,8 +17,7 @@ def list_plugins(registry: Registry | None = None) -> list[dict[str, str]]:
     registry = registry or get_registry()
     rows = []
     for name, entry in registry.systems.items():
-        plugin = entry.plugin
-        system = plugin.build(dict(plugin.options))
+        system = entry.default_system
         dims = f"n={system.n} m={system.m} dt={system.dt:g} T={system.horizon}"
         rows.append(_row(name, "system", dims, entry))
     for name, entry in registry.costs.items():
