@@ -4,7 +4,6 @@ plain lines otherwise (logs, CI, pipes)."""
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -12,6 +11,8 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
+
+from cacto_cli.progress import stderr_is_terminal
 
 ROW_COLUMNS = (
     ("iteration", "iter", "{:d}"),
@@ -43,7 +44,7 @@ class Reporter:
     def __init__(self, console: Console | None = None, quiet: bool = False) -> None:
         self.console = console or Console(stderr=True, highlight=False)
         self.quiet = quiet
-        self.interactive = self.console.is_terminal and sys.stderr.isatty()
+        self.interactive = self.console.is_terminal and stderr_is_terminal()
 
     def line(self, text: str) -> None:
         """One plain line."""
