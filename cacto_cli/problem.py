@@ -100,7 +100,8 @@ class OptimalControlProblem:
         """(x_next (B, n), l (B,), B = ∂f/∂u (B, n, m), l_u (B, m)) for a batch."""
         count, n, m = states.shape[0], self.n, self.m
         x_next, cost, jac_u, cost_u = self.mapped("actor_terms", count)(states.T, controls.T)
-        jac = np.asarray(jac_u).reshape(n, count, m, order="F").transpose(1, 0, 2)
+        # The mapped Jacobian is n × (count·m), instance k in columns k·m … k·m + m − 1.
+        jac = np.asarray(jac_u).reshape(n, count, m).transpose(1, 0, 2)
         return (
             np.asarray(x_next).T.reshape(count, n),
             np.asarray(cost).reshape(count),
