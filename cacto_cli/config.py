@@ -53,6 +53,10 @@ def _unit(v: Any) -> bool:
     return 0 < v <= 1
 
 
+def _fraction(v: Any) -> bool:
+    return 0 <= v <= 1
+
+
 def _positive_int_list(v: Any) -> bool:
     return len(v) > 0 and all(isinstance(k, int) and not isinstance(k, bool) and k > 0 for k in v)
 
@@ -71,6 +75,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "training": {
         "e_update": Field(200, int, _positive, "> 0"),
+        "full_horizon_fraction": Field(0.0, NUMBER, _fraction, "in [0, 1]"),
         "updates_per_iteration": Field(
             [1000, 4000, 7000, 10000, 13000, 16000],
             list,

@@ -232,6 +232,10 @@ BAD_CASES = {
     "wrong-type-section": ("to: 3\n", ["to", "mapping"]),
     "out-of-range": ("training:\n  tau: 2\n", ["training.tau", "(0, 1]"]),
     "out-of-range-int": ("executor:\n  workers: 0\n", ["executor.workers", "> 0"]),
+    "out-of-range-fraction": (
+        "training:\n  full_horizon_fraction: 1.5\n",
+        ["training.full_horizon_fraction", "[0, 1]"],
+    ),
     "out-of-range-plugin": ("system:\n  dt: -0.1\n", ["system.dt", "> 0"]),
     "out-of-range-list": (
         "training:\n  updates_per_iteration: [10, -1]\n",

@@ -210,3 +210,22 @@ def test_training_variants_run_to_the_end(tmp_path: Path, options: list[str]) ->
     if "training.prioritized=true" in options:
         buffer = ReplayBuffer.load(tmp_path / "run" / "buffer.h5")
         assert buffer.prioritized and len(set(buffer.priorities[: buffer.size].round(12))) > 1
+
+
+@pytest.mark.parametrize("fraction", [0.0, 0.5, 1.0])
+def test_full_horizon_fraction_starts_that_share_of_episodes_at_time_zero(
+    tmp_path: Path, fraction: float
+) -> None:
+    # 2 iterations of 6 episodes, H = 20; the buffer keeps every node so each episode can be counted.
+    overrides = [*TINY, "training.buffer_size=1000", f"training.full_horizon_fraction={fraction}"]
+    outcome = start_training(Path(TOY), tmp_path / "run", seed=3, overrides=overrides, reporter=QUIET)
+    assert outcome.to_failures == 0
+    buffer = ReplayBuffer.load(tmp_path / "run" / "buffer.h5")
+    times = buffer.data["state"][: buffer.size, -1]
+    full_episodes = int(np.sum(times == 0.0))  # only an episode that starts at t = 0 stores a node there
+    if fraction == 0.0:
+        assert full_episodes == 0  # the reference's sampling: start steps in 1 … T−1
+    elif fraction == 1.0:
+        assert full_episodes == 12 and buffer.size == 12 * 21
+    else:
+        assert 0 < full_episodes < 12

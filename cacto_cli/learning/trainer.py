@@ -282,11 +282,20 @@ class Trainer:
 
     # -- one iteration ---------------------------------------------------------------------------
     def sample_problems(self) -> tuple[np.ndarray, np.ndarray]:
-        """Initial states uniform in the box and start steps uniform on {1, …, T−1}."""
+        """Initial states uniform in the box; start steps uniform on {1, …, T−1}, or 0 for a fraction.
+
+        With uniform start steps a node at time t is stored only by episodes that started before
+        it, so the buffer's density of times grows like t and the first second of the horizon
+        (where every evaluation rollout starts) holds about 1 % of the nodes. Starting a fraction
+        ``full_horizon_fraction`` of the episodes at t = 0 covers it.
+        """
         system = self.loaded.system
         count = self.settings["e_update"]
         x_init = self.rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
         t0_steps = self.rng.integers(1, system.horizon, size=count)
+        fraction = float(self.settings["full_horizon_fraction"])
+        if fraction > 0:  # no extra draw otherwise, so runs without the option keep their stream
+            t0_steps[self.rng.random(count) < fraction] = 0
         return x_init, t0_steps
 
     def run_to_phase(self, pool: TOPool) -> dict[str, Any]:
