@@ -75,7 +75,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "training": {
         "e_update": Field(200, int, _positive, "> 0"),
-        "full_horizon_fraction": Field(0.0, NUMBER, _fraction, "in [0, 1]"),
+        "full_horizon_fraction": Field(0.5, NUMBER, _fraction, "in [0, 1]"),
         "updates_per_iteration": Field(
             [1000, 4000, 7000, 10000, 13000, 16000],
             list,

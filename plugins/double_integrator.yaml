@@ -29,6 +29,10 @@ to:
   max_iter: 1000
 training:
   e_update: 200
+  # Share of the episodes started at t = 0. The reference starts every episode at a uniform step in
+  # 1 … T−1, which leaves the first second of the horizon, where evaluation starts, with ~1 % of the
+  # stored nodes (docs/results.md); 0 restores that sampling.
+  full_horizon_fraction: 0.5
   updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 16000]
   max_updates: 50000
   batch_size: 128

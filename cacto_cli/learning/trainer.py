@@ -294,7 +294,7 @@ class Trainer:
         x_init = self.rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
         t0_steps = self.rng.integers(1, system.horizon, size=count)
         fraction = float(self.settings["full_horizon_fraction"])
-        if fraction > 0:  # no extra draw otherwise, so runs without the option keep their stream
+        if fraction > 0:  # no extra draw at 0, which is exactly the reference's sampling
             t0_steps[self.rng.random(count) < fraction] = 0
         return x_init, t0_steps
 
