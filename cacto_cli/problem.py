@@ -100,14 +100,19 @@ class OptimalControlProblem:
         """(x_next (B, n), l (B,), B = ∂f/∂u (B, n, m), l_u (B, m)) for a batch."""
         count, n, m = states.shape[0], self.n, self.m
         x_next, cost, jac_u, cost_u = self.mapped("actor_terms", count)(states.T, controls.T)
-        # The mapped Jacobian is n × (count·m), instance k in columns k·m … k·m + m − 1.
-        jac = np.asarray(jac_u).reshape(n, count, m).transpose(1, 0, 2)
+        jac = mapped_blocks(jac_u, n, count, m)
         return (
             np.asarray(x_next).T.reshape(count, n),
             np.asarray(cost).reshape(count),
             jac,
             np.asarray(cost_u).T.reshape(count, m),
         )
+
+
+def mapped_blocks(matrix: ca.DM, rows: int, count: int, cols: int) -> np.ndarray:
+    """A mapped matrix output, rows × (count·cols) with instance k in columns k·cols … k·cols + cols − 1,
+    as an array (count, rows, cols)."""
+    return np.asarray(matrix).reshape(rows, count, cols).transpose(1, 0, 2)
 
 
 def rollout_naive(x_init: np.ndarray, horizon: int, m: int) -> tuple[np.ndarray, np.ndarray]:

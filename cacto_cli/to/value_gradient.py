@@ -17,7 +17,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.problem import OptimalControlProblem, mapped_blocks
 
 _TERMINAL_ATTR = "_cacto_terminal_derivatives"
 
@@ -33,11 +33,6 @@ def terminal_derivatives(problem: OptimalControlProblem) -> ca.Function:
         # OptimalControlProblem is an unhashable dataclass, so the cache lives on the instance.
         setattr(problem, _TERMINAL_ATTR, fn)
     return fn
-
-
-def _blocks(matrix: ca.DM, rows: int, count: int, cols: int) -> np.ndarray:
-    """Mapped output rows × (count·cols), block t in columns t·cols…, as an array (count, rows, cols)."""
-    return np.asarray(matrix).reshape(rows, count, cols).transpose(1, 0, 2)
 
 
 def value_gradient(
@@ -67,13 +62,13 @@ def value_gradient(
     if horizon == 0:
         return v_x
     out = problem.mapped("running_derivatives", horizon)(states[:-1].T, controls.T)
-    a = _blocks(out[0], n, horizon, n)
-    b = _blocks(out[1], n, horizon, m)
+    a = mapped_blocks(out[0], n, horizon, n)
+    b = mapped_blocks(out[1], n, horizon, m)
     l_x = np.asarray(out[2]).T
     l_u = np.asarray(out[3]).T
-    l_xx = _blocks(out[4], n, horizon, n)
-    l_uu = _blocks(out[5], m, horizon, m)
-    l_xu = _blocks(out[6], n, horizon, m)
+    l_xx = mapped_blocks(out[4], n, horizon, n)
+    l_uu = mapped_blocks(out[5], m, horizon, m)
+    l_xu = mapped_blocks(out[6], n, horizon, m)
     reg = regularization * np.eye(m)
     for t in range(horizon - 1, -1, -1):
         at, bt, vx_next = a[t], b[t], v_x[t + 1]
