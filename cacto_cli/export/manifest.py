@@ -20,18 +20,25 @@ def manifest_path(model_path: Path) -> Path:
     return model_path.with_name(model_path.name + ".json")
 
 
-def embedded_metadata(info: RunInfo, what: str, fmt: str) -> dict[str, Any]:
-    """Key/value pairs for formats with a metadata store (ONNX metadata_props, torch extra files)."""
+def problem_fields(info: RunInfo) -> dict[str, Any]:
+    """The system and cost a network was trained on, shared by the manifest and embedded metadata."""
     return {
-        "producer": f"cacto {__version__}",
-        "format": fmt,
-        "network": what,
         "system": info.system,
         "cost": info.cost,
         "state_names": list(info.state_names),
         "control_names": list(info.control_names),
         "dt": float(info.dt),
         "horizon": int(info.horizon),
+    }
+
+
+def embedded_metadata(info: RunInfo, what: str, fmt: str) -> dict[str, Any]:
+    """Key/value pairs for formats with a metadata store (ONNX metadata_props, torch extra files)."""
+    return {
+        "producer": f"cacto {__version__}",
+        "format": fmt,
+        "network": what,
+        **problem_fields(info),
         "horizon_time": float(info.horizon_time),
         "config_hash": info.config_hash,
         "checkpoint_updates": int(info.updates),
@@ -82,12 +89,7 @@ def build_manifest(
             "dtype": "float32" if batched else "float64",
             "components": outputs,
         },
-        "system": info.system,
-        "cost": info.cost,
-        "state_names": list(info.state_names),
-        "control_names": list(info.control_names),
-        "dt": float(info.dt),
-        "horizon": int(info.horizon),
+        **problem_fields(info),
         "normalization": {
             "formula": NORMALIZATION_FORMULA,
             "state_scale": spec["state_scale"],
