@@ -101,11 +101,17 @@ class System:
     control_max: np.ndarray
     regions: Mapping[str, Region] = field(default_factory=dict)
     evaluation_states: np.ndarray | None = None
+    angle_states: tuple[str, ...] = ()
 
     @property
     def n(self) -> int:
         """State dimension (without time)."""
         return len(self.state_names)
+
+    @property
+    def angle_indices(self) -> tuple[int, ...]:
+        """Positions of ``angle_states`` in the state vector (the networks embed them as sin, cos)."""
+        return tuple(self.state_names.index(name) for name in self.angle_states)
 
     @property
     def m(self) -> int:
@@ -197,6 +203,7 @@ def validate_system(system: Any) -> System:
     x_next = np.asarray(system.dynamics(x, u)).ravel()
     if not np.all(np.isfinite(x_next)):
         raise PluginContractError(f"dynamics is not finite at the sample point x={x.tolist()}")
+    validate_angle_states(system.angle_states, system.state_names)
     for region in system.regions.values():
         validate_region(region, system.state_names)
     if system.evaluation_states is not None:
@@ -204,6 +211,19 @@ def validate_system(system: Any) -> System:
         if states.ndim != 2 or states.shape[1] != n:
             raise PluginContractError(f"evaluation_states must have shape (k, {n}), got {states.shape}")
     return system
+
+
+def validate_angle_states(angle_states: Any, state_names: tuple[str, ...]) -> None:
+    """Check that ``angle_states`` is a tuple of distinct names of state components."""
+    if not isinstance(angle_states, tuple) or not all(isinstance(a, str) for a in angle_states):
+        raise PluginContractError(f"angle_states must be a tuple of state names, got {angle_states!r}")
+    for name in angle_states:
+        if name not in state_names:
+            raise PluginContractError(
+                f"angle_states names unknown state {name!r} (states: {', '.join(state_names)})"
+            )
+    if len(set(angle_states)) != len(angle_states):
+        raise PluginContractError(f"angle_states names a state twice: {list(angle_states)}")
 
 
 def validate_region(region: Region, state_names: tuple[str, ...]) -> None:

@@ -184,6 +184,7 @@ def build_dubins(options: Mapping[str, Any]) -> System:
         end_effector=end_effector,
         regions=_planar_regions({"theta": (-math.pi, math.pi)}),
         evaluation_states=_planar_evaluation_states(5),
+        angle_states=("theta",),
         **common,
     )
 

@@ -278,6 +278,37 @@ def test_bad_plugin_is_refused_naming_it(tmp_path: Path, monkeypatch: pytest.Mon
     assert expected in message
 
 
+def with_angle_states(angles: str) -> str:
+    """The good plugin's system, declaring ``angle_states`` (a Python expression)."""
+    declared = f"        control_max=np.ones(1),\n        angle_states={angles},\n    )"
+    return plugin_source().replace("        control_max=np.ones(1),\n    )", declared)
+
+
+@pytest.mark.parametrize(
+    ("angles", "expected"),
+    [
+        (
+            '("phi",)',
+            "system 'fake_system' refused: angle_states names unknown state 'phi' (states: a, b, c)",
+        ),
+        ('("c", "c")', "system 'fake_system' refused: angle_states names a state twice"),
+    ],
+)
+def test_unknown_angle_state_is_refused_naming_the_plugin(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, angles: str, expected: str
+) -> None:
+    install_fake_distribution(tmp_path, monkeypatch, with_angle_states(angles))
+    with pytest.raises(UserInputError) as info:
+        plugins.get_registry()
+    assert str(info.value).startswith(f"plugin 'fake': {expected}"), str(info.value)
+
+
+def test_declared_angle_state_is_accepted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    install_fake_distribution(tmp_path, monkeypatch, with_angle_states('("c",)'))
+    system = plugins.get_registry().systems["fake_system"].default_system
+    assert system.angle_states == ("c",) and system.angle_indices == (2,)
+
+
 def test_plugin_whose_build_returns_the_wrong_type(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     source = plugin_source().replace("    return System(", "    return dict(")
     install_fake_distribution(tmp_path, monkeypatch, source)

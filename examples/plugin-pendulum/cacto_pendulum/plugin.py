@@ -91,6 +91,7 @@ def build_pendulum(options: Mapping[str, Any]) -> System:
         control_max=control_max,
         regions=regions,
         evaluation_states=evaluation,
+        angle_states=("theta",),  # the networks see (sin θ, cos θ): V and π are 2π-periodic in θ
     )
 
 
