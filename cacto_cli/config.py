@@ -107,6 +107,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "omega0": Field(10.0, NUMBER, _positive, "> 0"),
         "actor_hidden": Field([256, 256], list, _positive_int_list, "a list of positive integers"),
         "actor_output": Field("linear", str, choices=("linear", "tanh")),
+        "embed_angles": Field(True, bool),
     },
     "executor": {
         "workers": Field(2, int, _positive, "> 0"),

@@ -241,6 +241,7 @@ BAD_CASES = {
         "training:\n  updates_per_iteration: [10, -1]\n",
         ["training.updates_per_iteration"],
     ),
+    "wrong-type-bool-flag": ("networks:\n  embed_angles: 1\n", ["networks.embed_angles", "true or false"]),
     "bad-choice": ("networks:\n  critic_type: sin\n", ["networks.critic_type", "did you mean 'sine'"]),
     "bad-plugin-value": ("cost:\n  goal: [1]\n", ["cost.goal", "two numbers"]),
     "unknown-system": ("system:\n  name: double_integrater\n", ["system.name", "'double_integrator'"]),

@@ -1,7 +1,8 @@
 """Critic and actor networks on time-augmented states x̃ = [x, t] (SPEC §5).
 
 Both networks take the raw x̃ and normalize it inside the module, so gradients and exported models
-work on physical units.
+work on physical units. States declared as angles enter as (sin θ, cos θ) instead, so both networks
+are exactly 2π-periodic in them.
 """
 
 from __future__ import annotations
@@ -39,25 +40,62 @@ def _scale_tensor(state_scale: Sequence[float] | np.ndarray | torch.Tensor) -> t
     return scale
 
 
-class InputNormalization(nn.Module):
-    """Map raw x̃ = [x, t] to [x / state_scale, 2 t / horizon_time - 1].
+def _angle_tuple(angle_indices: Sequence[int], n_state: int) -> tuple[int, ...]:
+    indices = tuple(int(i) for i in angle_indices)
+    if len(set(indices)) != len(indices):
+        raise ValueError(f"angle_indices must not repeat a state, got {list(indices)}")
+    if any(not 0 <= i < n_state for i in indices):
+        raise ValueError(f"angle_indices must lie in 0..{n_state - 1}, got {list(indices)}")
+    return tuple(sorted(indices))
 
-    ``horizon_time`` is T·dt, so t ∈ [0, T·dt] lands in [-1, 1].
+
+class InputNormalization(nn.Module):
+    """Map raw x̃ = [x, t] to the network's input features.
+
+    Without angle states the features are [x / state_scale, 2 t / horizon_time - 1]
+    (``horizon_time`` is T·dt, so t ∈ [0, T·dt] lands in [-1, 1]). With ``angle_indices`` they are
+    the other states divided by their scales (in state order), then sin θ of every angle state,
+    then cos θ of every angle state, then the time: one feature more per angle.
     """
 
     state_scale: torch.Tensor
     horizon_time: torch.Tensor
+    linear_index: torch.Tensor
+    angle_index: torch.Tensor
 
-    def __init__(self, state_scale: Sequence[float] | np.ndarray | torch.Tensor, horizon_time: float) -> None:
+    def __init__(
+        self,
+        state_scale: Sequence[float] | np.ndarray | torch.Tensor,
+        horizon_time: float,
+        angle_indices: Sequence[int] = (),
+    ) -> None:
         super().__init__()
         if not (math.isfinite(horizon_time) and horizon_time > 0):
             raise ValueError("horizon_time must be finite and positive")
         self.register_buffer("state_scale", _scale_tensor(state_scale))
         self.register_buffer("horizon_time", torch.tensor(float(horizon_time), dtype=torch.float32))
+        self.angle_indices = _angle_tuple(angle_indices, self.n_state)
+        self.linear_indices = tuple(i for i in range(self.n_state) if i not in self.angle_indices)
+        # Not persistent: they follow from the spec, and state dicts of networks saved before angle
+        # states existed must keep loading.
+        self.register_buffer("linear_index", torch.tensor(self.linear_indices, dtype=torch.long), False)
+        self.register_buffer("angle_index", torch.tensor(self.angle_indices, dtype=torch.long), False)
 
     @property
     def n_state(self) -> int:
         return int(self.state_scale.numel())
+
+    @property
+    def n_features(self) -> int:
+        """Width of the features: n states, one more per angle, and the time."""
+        return self.n_state + len(self.angle_indices) + 1
+
+    def feature_names(self, state_names: Sequence[str]) -> list[str]:
+        """Names of the features in order, e.g. ``x/scale``, ``sin(theta)``, ``t``."""
+        linear = [f"{state_names[i]}/scale" for i in self.linear_indices]
+        sines = [f"sin({state_names[i]})" for i in self.angle_indices]
+        cosines = [f"cos({state_names[i]})" for i in self.angle_indices]
+        return [*linear, *sines, *cosines, "t"]
 
     def forward(self, x_aug: torch.Tensor) -> torch.Tensor:
         n = self.n_state
@@ -65,7 +103,13 @@ class InputNormalization(nn.Module):
             raise ValueError(f"expected input of shape (B, {n + 1}), got {tuple(x_aug.shape)}")
         x = x_aug[:, :n] / self.state_scale
         t = 2.0 * x_aug[:, n:] / self.horizon_time - 1.0
-        return torch.cat([x, t], dim=1)
+        if not self.angle_indices:
+            return torch.cat([x, t], dim=1)
+        theta = torch.index_select(x_aug, 1, self.angle_index)
+        parts = [torch.sin(theta), torch.cos(theta), t]
+        if self.linear_indices:
+            parts.insert(0, torch.index_select(x, 1, self.linear_index))
+        return torch.cat(parts, dim=1)
 
 
 def _siren_init(layer: nn.Linear, bound: float) -> None:
@@ -86,7 +130,8 @@ class Critic(nn.Module):
 
     ``kind``: ``sine`` (SIREN, y = sin(ω0 (W h + b)) with SIREN initialization), ``elu``,
     ``relu`` (LeakyReLU, slope 0.01, as in the reference) or ``sine-elu`` (first half of the hidden
-    layers SIREN, the rest ELU).
+    layers SIREN, the rest ELU). ``angle_indices``: states that enter as (sin θ, cos θ), see
+    :class:`InputNormalization`.
     """
 
     def __init__(
@@ -97,6 +142,7 @@ class Critic(nn.Module):
         kind: str = "sine",
         hidden: Sequence[int] = (64, 64, 128, 128),
         omega0: float = 30.0,
+        angle_indices: Sequence[int] = (),
     ) -> None:
         super().__init__()
         if kind not in CRITIC_KINDS:
@@ -105,7 +151,7 @@ class Critic(nn.Module):
             raise ValueError("critic hidden sizes must be a non-empty list of positive integers")
         if not (math.isfinite(omega0) and omega0 > 0):
             raise ValueError("omega0 must be finite and positive")
-        self.normalization = InputNormalization(state_scale, horizon_time)
+        self.normalization = InputNormalization(state_scale, horizon_time, angle_indices)
         if self.normalization.n_state != n_state:
             raise ValueError(f"state_scale has {self.normalization.n_state} entries, n_state={n_state}")
         self.n_state = int(n_state)
@@ -114,7 +160,7 @@ class Critic(nn.Module):
         self.omega0 = float(omega0)
         self.layer_kinds = _layer_kinds(kind, len(self.hidden))
 
-        sizes = (self.n_state + 1, *self.hidden)
+        sizes = (self.normalization.n_features, *self.hidden)
         self.linears = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.output = nn.Linear(sizes[-1], 1)
         for index, (layer, layer_kind) in enumerate(zip(self.linears, self.layer_kinds, strict=True)):
@@ -150,7 +196,20 @@ class Critic(nn.Module):
             "n_state": self.n_state,
             "state_scale": [float(v) for v in self.normalization.state_scale.tolist()],
             "horizon_time": float(self.normalization.horizon_time.item()),
+            **_angle_spec(self.normalization),
         }
+
+
+def _angle_spec(normalization: InputNormalization) -> dict[str, Any]:
+    # Only networks with angle states carry the key, so the spec (and the digests of cached
+    # evaluations) of every other network is what it was before angle states existed.
+    angles = normalization.angle_indices
+    return {"angle_indices": list(angles)} if angles else {}
+
+
+def _spec_angles(spec: dict[str, Any]) -> list[int]:
+    # Specs written before angle states existed have no key: no embedding, as they were trained.
+    return [int(i) for i in spec.get("angle_indices") or []]
 
 
 def critic_from_spec(spec: dict[str, Any]) -> Critic:
@@ -164,6 +223,7 @@ def critic_from_spec(spec: dict[str, Any]) -> Critic:
         kind=str(spec["kind"]),
         hidden=[int(h) for h in spec["hidden"]],
         omega0=float(spec["omega0"]),
+        angle_indices=_spec_angles(spec),
     )
 
 
@@ -171,7 +231,8 @@ class Actor(nn.Module):
     """Policy π(x̃): LeakyReLU hidden layers and a linear output of shape (B, n_control).
 
     With ``output_bound`` (one positive value per control) the output is u_max·tanh(·) instead,
-    so the policy never leaves |u| ≤ u_max.
+    so the policy never leaves |u| ≤ u_max. ``angle_indices``: states that enter as (sin θ, cos θ),
+    see :class:`InputNormalization`.
     """
 
     def __init__(
@@ -182,19 +243,20 @@ class Actor(nn.Module):
         horizon_time: float,
         hidden: Sequence[int] = (256, 256),
         output_bound: Sequence[float] | None = None,
+        angle_indices: Sequence[int] = (),
     ) -> None:
         super().__init__()
         if n_control <= 0:
             raise ValueError("n_control must be positive")
         if not hidden or any(int(h) <= 0 for h in hidden):
             raise ValueError("actor hidden sizes must be a non-empty list of positive integers")
-        self.normalization = InputNormalization(state_scale, horizon_time)
+        self.normalization = InputNormalization(state_scale, horizon_time, angle_indices)
         if self.normalization.n_state != n_state:
             raise ValueError(f"state_scale has {self.normalization.n_state} entries, n_state={n_state}")
         self.n_state = int(n_state)
         self.n_control = int(n_control)
         self.hidden = tuple(int(h) for h in hidden)
-        sizes = (self.n_state + 1, *self.hidden)
+        sizes = (self.normalization.n_features, *self.hidden)
         self.linears = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.output = nn.Linear(sizes[-1], self.n_control)
         self.bounded = output_bound is not None
@@ -224,6 +286,7 @@ class Actor(nn.Module):
             "n_control": self.n_control,
             "state_scale": [float(v) for v in self.normalization.state_scale.tolist()],
             "horizon_time": float(self.normalization.horizon_time.item()),
+            **_angle_spec(self.normalization),
             "output_bound": [float(v) for v in self.output_bound.tolist()] if self.bounded else None,
         }
 
@@ -239,6 +302,7 @@ def actor_from_spec(spec: dict[str, Any]) -> Actor:
         horizon_time=float(spec["horizon_time"]),
         hidden=[int(h) for h in spec["hidden"]],
         output_bound=spec.get("output_bound"),
+        angle_indices=_spec_angles(spec),
     )
 
 

@@ -194,6 +194,7 @@ class Trainer:
         system = loaded.system
         horizon_time = system.horizon * system.dt
         nets = self.config["networks"]
+        angles = system.angle_indices if nets["embed_angles"] else ()
         self.critic = Critic(
             system.n,
             system.state_scale,
@@ -201,6 +202,7 @@ class Trainer:
             kind=nets["critic_type"],
             hidden=tuple(nets["critic_hidden"]),
             omega0=float(nets["omega0"]),
+            angle_indices=angles,
         ).to(self.device)
         self.target_critic = copy.deepcopy(self.critic)
         self.actor = Actor(
@@ -210,6 +212,7 @@ class Trainer:
             horizon_time,
             hidden=tuple(nets["actor_hidden"]),
             output_bound=system.control_max if nets["actor_output"] == "tanh" else None,
+            angle_indices=angles,
         ).to(self.device)
         self.critic_optimizer = make_optimizer(self.critic, self.settings["lr_critic"])
         self.actor_optimizer = make_optimizer(self.actor, self.settings["lr_actor"])
