@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import casadi as ca
@@ -24,23 +26,27 @@ from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.storage import capture_rng_states
 
 QUICKSTART = Path(__file__).resolve().parents[1] / "plugins" / "quickstart.yaml"
+DUBINS = Path(__file__).resolve().parents[1] / "plugins" / "dubins.yaml"
 HASH = "0123abcd" * 8
 TOL = 1e-5
 FORMATS = ("onnx", "torchscript", "pt2", "casadi")
 SUFFIX = {"onnx": ".onnx", "torchscript": ".torchscript.pt", "pt2": ".pt2", "casadi": ".casadi"}
 
 
-def make_run(root: Path, kind: str, bounded_actor: bool = False) -> Path:
+def make_run(root: Path, kind: str, bounded_actor: bool = False, config: Path = QUICKSTART) -> Path:
     """A run directory with config.yaml and one checkpoint (random weights, 100 updates)."""
-    run = root / f"run-{kind}{'-tanh' if bounded_actor else ''}"
+    run = root / f"run-{config.stem}-{kind}{'-tanh' if bounded_actor else ''}"
     (run / "checkpoints").mkdir(parents=True)
-    resolved = resolve_config(read_yaml(QUICKSTART), "x")
+    resolved = resolve_config(read_yaml(config), "x")
     resolved["networks"]["critic_type"] = kind
     resolved["networks"]["actor_output"] = "tanh" if bounded_actor else "linear"
+    resolved["networks"]["critic_hidden"] = [32, 32, 64, 64]
+    resolved["networks"]["actor_hidden"] = [64, 64]
     dump_config(resolved, run / "config.yaml")
     system = load_resolved(resolved).system
     nets = resolved["networks"]
     horizon_time = system.horizon * system.dt
+    angles = system.angle_indices if nets["embed_angles"] else ()
     torch.manual_seed(1)
     critic = Critic(
         system.n,
@@ -49,10 +55,17 @@ def make_run(root: Path, kind: str, bounded_actor: bool = False) -> Path:
         kind=kind,
         hidden=nets["critic_hidden"],
         omega0=nets["omega0"],
+        angle_indices=angles,
     )
     bound = system.control_max if bounded_actor else None
     actor = Actor(
-        system.n, system.m, system.state_scale, horizon_time, hidden=nets["actor_hidden"], output_bound=bound
+        system.n,
+        system.m,
+        system.state_scale,
+        horizon_time,
+        hidden=nets["actor_hidden"],
+        output_bound=bound,
+        angle_indices=angles,
     )
     if bounded_actor:
         with torch.no_grad():  # large outputs, so that the tanh saturates on part of the box
@@ -86,6 +99,17 @@ def random_states(run: Path, count: int = 1000, seed: int = 7) -> np.ndarray:
     x = rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
     t = rng.uniform(0.0, system.horizon * system.dt, size=(count, 1))
     return np.concatenate([x, t], 1).astype(np.float32)
+
+
+def angle_states_beyond_pi(run: Path, count: int = 1000, seed: int = 8) -> np.ndarray:
+    """``random_states`` with every angle state moved to π < |θ| ≤ 41π (rollouts that loop go there)."""
+    states = random_states(run, count, seed).astype(np.float64)
+    system = load_resolved(read_yaml(run / "config.yaml")).system
+    rng = np.random.default_rng(seed + 1)
+    for index in system.angle_indices:
+        magnitude = rng.uniform(math.pi, 41.0 * math.pi, size=count)
+        states[:, index] = rng.choice([-1.0, 1.0], size=count) * magnitude
+    return states.astype(np.float32)
 
 
 def reference(run: Path, what: str, states: np.ndarray) -> np.ndarray:
@@ -150,6 +174,9 @@ def test_manifest_content(sine_run: Path, exported: dict[str, list[Path]]) -> No
     assert critic["state_names"] == ["x", "y", "vx", "vy"] and critic["control_names"] == ["ax", "ay"]
     assert critic["normalization"]["state_scale"] == [15.0, 15.0, 6.0, 6.0]
     assert critic["normalization"]["horizon_time"] == pytest.approx(3.0)
+    assert critic["normalization"]["angle_states"] == []  # the double integrator has none
+    assert critic["normalization"]["formula"] == "[x / state_scale, 2 t / horizon_time - 1]"
+    assert critic["normalization"]["features"] == ["x/scale", "y/scale", "vx/scale", "vy/scale", "t"]
     assert critic["checkpoint"]["updates"] == 100
     assert Path(critic["checkpoint"]["path"]) == checkpoint_path(sine_run, 100)
     assert critic["config_hash"] == HASH
@@ -183,19 +210,22 @@ def test_onnx_metadata_and_dynamic_batch(sine_run: Path, exported: dict[str, lis
     assert batch_dim.dim_param and not batch_dim.dim_value
 
 
-def test_legacy_onnx_exporter(sine_run: Path, tmp_path: Path) -> None:
-    checkpoint = load_checkpoint(checkpoint_path(sine_run, 100))
-    states = random_states(sine_run, 200)
+@pytest.mark.parametrize("run_fixture", ["sine_run", "car_run"])
+def test_legacy_onnx_exporter(request: pytest.FixtureRequest, run_fixture: str, tmp_path: Path) -> None:
+    run = request.getfixturevalue(run_fixture)
+    checkpoint = load_checkpoint(checkpoint_path(run, 100))
+    states = angle_states_beyond_pi(run, 200)  # the double integrator has no angle: its box
     path = tmp_path / "critic.onnx"
-    request = ExportRequest(checkpoint.critic, "critic", torch.from_numpy(states[:8]), path, {"system": "s"})
-    assert onnx_format.write(request, exporter="torchscript")["exporter"] == "torchscript"
+    example = torch.from_numpy(states[:8])
+    export_request = ExportRequest(checkpoint.critic, "critic", example, path, {"system": "s"})
+    assert onnx_format.write(export_request, exporter="torchscript")["exporter"] == "torchscript"
     got = run_exported("onnx", path, states)
-    assert np.max(np.abs(got - reference(sine_run, "critic", states))) <= TOL
+    assert np.max(np.abs(got - reference(run, "critic", states))) <= TOL
 
 
-def critic_jacobian_check(run: Path, path: Path) -> None:
+def critic_jacobian_check(run: Path, path: Path, draw: Callable[..., np.ndarray] | None = None) -> None:
     """CasADi's Jacobian of the exported critic against torch.autograd, ≤ 1e-4 relative."""
-    states = random_states(run, 1000, seed=11)
+    states = (draw or random_states)(run, 1000, seed=11)
     critic = load_checkpoint(checkpoint_path(run, 100)).critic
     inputs = torch.from_numpy(states).requires_grad_(True)
     (expected,) = torch.autograd.grad(critic(inputs).sum(), inputs)
@@ -209,6 +239,62 @@ def critic_jacobian_check(run: Path, path: Path) -> None:
 
 def test_casadi_critic_jacobian_sine(sine_run: Path, exported: dict[str, list[Path]]) -> None:
     critic_jacobian_check(sine_run, sine_run / "export" / "0000100" / "critic.casadi")
+
+
+# --- a system with an angle state: the heading of the car enters as (sin θ, cos θ) ---------------
+
+
+@pytest.fixture(scope="module")
+def car_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return make_run(tmp_path_factory.mktemp("export-car"), "sine", bounded_actor=True, config=DUBINS)
+
+
+@pytest.fixture(scope="module")
+def car_exported(car_run: Path) -> dict[str, list[Path]]:
+    return {fmt: export_run(car_run, "latest", fmt, "both", None) for fmt in FORMATS}
+
+
+def test_car_networks_embed_the_heading(car_run: Path) -> None:
+    checkpoint = load_checkpoint(checkpoint_path(car_run, 100))
+    for network in (checkpoint.actor, checkpoint.critic):
+        assert network.normalization.angle_indices == (2,) and network.linears[0].in_features == 7
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+@pytest.mark.parametrize("what", ["actor", "critic"])
+def test_car_export_matches_network_beyond_pi(
+    car_run: Path, car_exported: dict[str, list[Path]], fmt: str, what: str
+) -> None:
+    path = car_run / "export" / "0000100" / f"{what}{SUFFIX[fmt]}"
+    assert path in car_exported[fmt]
+    states = angle_states_beyond_pi(car_run)
+    assert np.all(np.abs(states[:, 2]) > math.pi)
+    expected = reference(car_run, what, states)
+    got = np.asarray(run_exported(fmt, path, states), dtype=np.float64).reshape(expected.shape)
+    assert np.max(np.abs(got - expected)) <= TOL
+    # One turn more gives the same output from the file too (float32 rounding of θ + 2π aside).
+    turned = states.copy()
+    turned[:, 2] += np.float32(2.0 * math.pi)
+    again = np.asarray(run_exported(fmt, path, turned), dtype=np.float64).reshape(expected.shape)
+    assert np.max(np.abs(again - got)) <= 1e-3 * max(1.0, float(np.max(np.abs(expected))))
+
+
+def test_car_manifest_records_the_angle_states(car_run: Path, car_exported: dict[str, list[Path]]) -> None:
+    folder = car_run / "export" / "0000100"
+    for name in ("critic.onnx.json", "actor.casadi.json", "actor.pt2.json"):
+        manifest = json.loads((folder / name).read_text())
+        assert manifest["input"]["components"] == ["x", "y", "theta", "v", "a", "t"]
+        normalization = manifest["normalization"]
+        assert normalization["angle_states"] == ["theta"]
+        assert normalization["features"] == [
+            "x/scale", "y/scale", "v/scale", "a/scale", "sin(theta)", "cos(theta)", "t",
+        ]  # fmt: skip
+        assert "sin(x_a)" in normalization["formula"]
+        assert manifest["network"]["angle_indices"] == [2]
+
+
+def test_casadi_car_critic_jacobian_beyond_pi(car_run: Path, car_exported: dict[str, list[Path]]) -> None:
+    critic_jacobian_check(car_run, car_run / "export" / "0000100" / "critic.casadi", angle_states_beyond_pi)
 
 
 @pytest.mark.parametrize("fmt", FORMATS)

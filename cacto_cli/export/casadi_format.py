@@ -26,10 +26,16 @@ def _affine(layer: nn.Linear, h: ca.MX) -> ca.MX:
 
 
 def _normalize(normalization: InputNormalization, x_aug: ca.MX) -> ca.MX:
+    """The features of :class:`InputNormalization`, in its order (angles as sin θ, cos θ)."""
     n = normalization.n_state
     x = x_aug[:n] / _dm(normalization.state_scale)
     t = 2.0 * x_aug[n] / float(normalization.horizon_time.item()) - 1.0
-    return ca.vertcat(x, t)
+    if not normalization.angle_indices:
+        return ca.vertcat(x, t)
+    linear = [x[i] for i in normalization.linear_indices]
+    sines = [ca.sin(x_aug[i]) for i in normalization.angle_indices]
+    cosines = [ca.cos(x_aug[i]) for i in normalization.angle_indices]
+    return ca.vertcat(*linear, *sines, *cosines, t)
 
 
 def _activate(kind: str, z: ca.MX, omega0: float) -> ca.MX:

@@ -13,6 +13,10 @@ from cacto_cli.learning.networks import Actor, Critic
 
 MANIFEST_VERSION = 1
 NORMALIZATION_FORMULA = "[x / state_scale, 2 t / horizon_time - 1]"
+EMBEDDING_FORMULA = (
+    "[x_i / state_scale_i for the other states, sin(x_a) for each angle state a, "
+    "cos(x_a) for each angle state a, 2 t / horizon_time - 1]"
+)
 
 
 def manifest_path(model_path: Path) -> Path:
@@ -56,6 +60,19 @@ def io_shapes(network: Actor | Critic, what: str, batched: bool) -> tuple[list[i
     return [n1, 1], [m, 1]
 
 
+def normalization_fields(network: Actor | Critic, info: RunInfo) -> dict[str, Any]:
+    """How the file maps the raw x̃ to the first layer's input (it does so itself)."""
+    normalization = network.normalization
+    angles = normalization.angle_indices
+    return {
+        "formula": EMBEDDING_FORMULA if angles else NORMALIZATION_FORMULA,
+        "state_scale": [float(v) for v in normalization.state_scale.tolist()],
+        "horizon_time": float(normalization.horizon_time.item()),
+        "angle_states": [info.state_names[i] for i in angles],
+        "features": normalization.feature_names(info.state_names),
+    }
+
+
 def build_manifest(
     *,
     fmt: str,
@@ -90,11 +107,7 @@ def build_manifest(
             "components": outputs,
         },
         **problem_fields(info),
-        "normalization": {
-            "formula": NORMALIZATION_FORMULA,
-            "state_scale": spec["state_scale"],
-            "horizon_time": spec["horizon_time"],
-        },
+        "normalization": normalization_fields(network, info),
         "network": spec,
         "checkpoint": {"path": str(info.checkpoint), "updates": int(info.updates), "network": what},
         "config_hash": info.config_hash,
