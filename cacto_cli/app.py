@@ -7,13 +7,15 @@ derived from :class:`cacto_cli.errors.CactoError` become one Rich line on stderr
 
 from __future__ import annotations
 
+import signal
 import sys
+from typing import Any
 
 import typer
 from rich.console import Console
 
 from cacto_cli import __version__
-from cacto_cli.errors import CactoError
+from cacto_cli.errors import CactoError, Terminated
 
 app = typer.Typer(
     name="cacto",
@@ -65,13 +67,25 @@ def run_command(fn, *args, **kwargs):
 from cacto_cli.commands import evaluate, export, grid_eval, solve, systems, train  # noqa: E402,F401
 
 
+def _raise_terminated(_signum: int, _frame: Any) -> None:
+    raise Terminated
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point.
+
+    SIGTERM unwinds like Ctrl-C (TO workers are ended on the way out) and exits 143; ``cacto train``
+    installs its own handlers that first write a checkpoint.
+    """
+    signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         app()
     except CactoError as exc:  # raised outside run_command, e.g. while building the registry
         report_error(exc)
         sys.exit(exc.exit_code)
+    except Terminated:
+        err_console.print("terminated")
+        sys.exit(143)
     except KeyboardInterrupt:
         err_console.print("interrupted")
         sys.exit(130)

@@ -72,6 +72,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "control_bounds": Field("penalty", str, choices=("penalty", "hard")),
         "linear_solver": Field("mumps", str, choices=("mumps",)),
         "acceptable_tol": Field(1e-4, NUMBER, _positive, "> 0"),
+        "max_seconds": Field(60.0, NUMBER, _positive, "> 0"),
+        "solver_cache_mb": Field(768, int, _positive, "> 0"),
+        "fallback": Field("naive", str, choices=("naive", "none")),
+        "warm_start_limit": Field(10.0, NUMBER, lambda v: v >= 1, ">= 1"),
     },
     "training": {
         "e_update": Field(200, int, _positive, "> 0"),

@@ -23,3 +23,7 @@ class InternalFailure(CactoError):
     """The tool failed for a reason that is not bad input (exit code 1)."""
 
     exit_code = 1
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that the same clean-up runs (exit 143)."""

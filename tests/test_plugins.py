@@ -10,11 +10,11 @@ from __future__ import annotations
 import json
 import math
 import sys
-import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_plugins import write_distribution
 from typer.testing import CliRunner
 
 from cacto_cli import plugins
@@ -57,14 +57,16 @@ def install_fake_distribution(
     module_file: str | None = FAKE_MODULE + ".py",
 ) -> None:
     """Put a module and its dist-info on sys.path; nothing is installed."""
-    if module_file is not None:
-        (root / module_file).write_text(textwrap.dedent(source))
-    info = root / f"{dist}-{version}.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: {version}\n")
-    (info / "entry_points.txt").write_text(f"[cacto]\n{entry_name} = {entry_value}\n")
-    if module_file is not None:
-        (info / "RECORD").write_text(f"{module_file},,\n{info.name}/METADATA,,\n")
+    module = FAKE_MODULE if module_file is None else module_file.removesuffix(".py")
+    write_distribution(
+        root,
+        None if module_file is None else source,
+        dist=dist,
+        module=module,
+        entry_name=entry_name,
+        entry_value=entry_value,
+        version=version,
+    )
     monkeypatch.syspath_prepend(str(root))
     plugins.clear_registry_cache()
 

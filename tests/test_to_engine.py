@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from cacto_cli.config import load_config
-from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.errors import UserInputError
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.to.engine import TrajectoryOptimizer, solve_ocp
 from cacto_cli.to.runner import OCPTask, TOPool
@@ -169,18 +169,20 @@ def test_runner_bad_warm_start_fails_only_that_task(di: tuple, capsys: pytest.Ca
     with TOPool(loaded.data, 1, progress="line") as pool:
         results = pool.solve_all(tasks, label="TO test")
     assert [r.success for r in results] == [True, False, True]
-    assert results[1].status == "Invalid_Warm_Start" and "not finite" in results[1].message
+    assert results[1].status == "Diverged_Warm_Start" and "not finite" in results[1].message
     assert math.isnan(results[1].total_cost) and results[1].value_gradient is None
     line = capsys.readouterr().err.strip().splitlines()
     assert len(line) == 1 and line[0].startswith("TO test: 3 problems, 2 solved, 1 failed")
 
 
-def test_a_dead_worker_is_an_internal_failure_not_a_hang() -> None:
+def test_a_killed_worker_is_replaced_and_the_phase_completes_with_the_same_results() -> None:
     loaded = load_config("plugins/double_integrator.yaml", ["system.horizon=10"])
-    tasks = [OCPTask(x_init=np.array([5.0, 1.0, 0.0, 0.0]), horizon=10) for _ in range(4)]
+    tasks = [OCPTask(x_init=np.array([5.0 + i, 1.0, 0.0, 0.0]), horizon=10) for i in range(6)]
     with TOPool(loaded.data, workers=2, progress="off") as pool:
-        assert len(pool.solve_all(tasks, value_gradients=False)) == 4
-        victim = next(iter(pool._pool._processes))
+        before = pool.solve_all(tasks, value_gradients=False)
+        victim = pool.worker_pids[0]
         os.kill(victim, signal.SIGKILL)
-        with pytest.raises(InternalFailure, match="worker process died"):
-            pool.solve_all(tasks, value_gradients=False)
+        after = pool.solve_all(tasks, value_gradients=False)
+        assert victim not in pool.worker_pids and len(pool.worker_pids) == 2
+        assert pool.last_phase.worker_deaths == 1
+    assert [r.total_cost for r in after] == [r.total_cost for r in before]

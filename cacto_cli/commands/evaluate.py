@@ -12,6 +12,7 @@ from rich.table import Table
 
 from cacto_cli.app import app, run_command
 from cacto_cli.commands.grid_eval import format_value
+from cacto_cli.progress import set_verbose
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.evaluate import EvaluateOutcome
@@ -65,6 +66,9 @@ def evaluate_command(
     out: Path | None = typer.Option(
         None, "--out", help="Output directory (default RUN_DIR/eval/<checkpoint>/evaluate/)."
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
+    ),
 ) -> None:
     """Evaluate a checkpoint's policy: rollout cost, TO from the rollout, TO from the naive guess.
 
@@ -75,6 +79,7 @@ def evaluate_command(
     for a 1-D system also value.png (critic V vs the TO cost-to-go), value_gradient.png (critic ∂V/∂x vs
     the DDP V_x(0)), policy.png (π(x, 0)) and toy.csv over a fine x grid.
     """
+    set_verbose(verbose)
     outcome = run_command(_evaluate, run_dir, checkpoint, list(x0 or []), workers, out)
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))

@@ -26,6 +26,7 @@ from cacto_cli.evaluation.grid import (
     parse_fix,
     write_grid_outputs,
 )
+from cacto_cli.progress import set_verbose
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.curves import CompareOutcome, CurvePoint
@@ -68,6 +69,17 @@ def grid_eval_from_config(
     return result, write_grid_outputs(result, target)
 
 
+def failure_cell(summary: dict[str, Any]) -> str:
+    """'3' or '3 (1 timeout, 2 diverged)': the failures of a grid summary and which were which."""
+    kinds = [
+        f"{summary[key]} {word}"
+        for key, word in (("timeouts", "timeout"), ("diverged_warm_starts", "diverged"))
+        if summary.get(key)
+    ]
+    failures = str(summary.get("failures"))
+    return f"{failures} ({', '.join(kinds)})" if kinds else failures
+
+
 def summary_table(result: GridResult) -> Table:
     """Rich table of a grid summary."""
     s = result.summary
@@ -82,7 +94,7 @@ def summary_table(result: GridResult) -> Table:
     table.add_row(
         str(s["points"]),
         *(num(k) for k in ("mean", "median", "q1", "q3", "min", "max")),
-        str(s["failures"]),
+        failure_cell(s),
         "n/a" if time_s is None else f"{time_s:.3f} s",
     )
     return table
@@ -188,7 +200,7 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
             continue
         s = result.summary
         cells = [format_value(s[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
-        table.add_row(label, str(s["points"]), *cells, str(s["failures"]))
+        table.add_row(label, str(s["points"]), *cells, failure_cell(s))
     tables = [table]
     gain = outcome.improvement
     if gain is not None:
@@ -229,7 +241,7 @@ def _curve_table(points: list[CurvePoint]) -> Table:
             str(p.to_episodes),
             format_value(p.summary.get("mean")),
             format_value(p.summary.get("median")),
-            str(p.summary.get("failures")),
+            failure_cell(p.summary),
             format_value(gain.get("improved")),
             "yes" if p.cached else "no",
         )
@@ -293,6 +305,9 @@ def grid_eval_command(
         help="Output directory (default: grid_<config>_<region>/, RUN_DIR/eval/<checkpoint>/<region>/, "
         "RUN_DIR/eval/ for --all-checkpoints, compare_<region>/ for --compare).",
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
+    ),
 ) -> None:
     """Solve TO from every grid point of a region and report the cost distribution.
 
@@ -302,6 +317,7 @@ def grid_eval_command(
     results cached in RUN_DIR/eval/cache/); --compare RUN_A RUN_B ... the median and quartiles across
     runs per group (default groups: the runs' training.k_s).
     """
+    set_verbose(verbose)
     mode, result = run_command(
         grid_eval_targets,
         list(targets or []),

@@ -13,9 +13,7 @@ import typer
 from cacto_cli.app import app, err_console, run_command
 from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.errors import UserInputError
-from cacto_cli.problem import OptimalControlProblem
-from cacto_cli.to.engine import TrajectoryOptimizer
-from cacto_cli.to.value_gradient import value_gradient
+from cacto_cli.to.runner import OCPTask, TOPool
 
 
 def parse_state(text: str | Any, names: tuple[str, ...], option: str = "--x0") -> np.ndarray:
@@ -60,20 +58,22 @@ def solve_from_config(
     overrides: list[str] | None = None,
     plot: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Solve one OCP of the configuration from x0 at time t0 with the naive warm start."""
+    """Solve one OCP of the configuration from x0 at time t0 with the naive warm start.
+
+    The solve runs in a worker process, so ``to.max_seconds`` holds whatever the solver does.
+    """
     loaded = load_config(config, overrides)
     system = loaded.system
     x_init = parse_state(x0, system.state_names)
     horizon = horizon_from_t0(loaded, float(t0))
-    problem = OptimalControlProblem(system, loaded.cost)
-    optimizer = TrajectoryOptimizer(problem, loaded.data["to"])
-    result = optimizer.solve(x_init, horizon)
-    v_x = value_gradient(problem, result.states, result.controls) if result.success else None
+    with TOPool(loaded.data, 1, progress="off") as pool:
+        (result,) = pool.solve_all([OCPTask(x_init, horizon)], value_gradients=True, label="solve")
+    v_x = result.value_gradient
     out: dict[str, Any] = {
         "config": str(config),
         "system": system.name,
         "cost": loaded.cost.name,
-        "solver": optimizer.options["solver"],
+        "solver": loaded.data["to"]["solver"],
         "x0": x_init.tolist(),
         "t0": float(t0),
         "horizon": horizon,
@@ -82,9 +82,11 @@ def solve_from_config(
         "status": result.status,
         "iterations": result.iterations,
         "solve_time_s": result.wall_time,
-        "build_time_s": optimizer.solver_for(horizon).build_time,
+        "build_time_s": result.build_time,
         "value_gradient_0": None if v_x is None else v_x[0].tolist(),
         "message": result.message,
+        "diagnosis": result.diagnosis,
+        "solver_output": result.solver_output,
         "state_names": list(system.state_names),
         "control_names": list(system.control_names),
         "states": result.states.tolist(),
@@ -115,6 +117,7 @@ def solve_command(
     overrides: list[str] = typer.Option(None, "--set", help="Override a config key: KEY=VALUE (repeatable)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result (with the trajectory) as JSON."),
     plot: Path | None = typer.Option(None, "--plot", help="Draw the trajectory on the cost landscape (PNG)."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print what the solver printed."),
 ) -> None:
     """Solve one trajectory optimization problem from X0 with the naive warm start.
 
@@ -137,5 +140,15 @@ def solve_command(
         if out["plot"]:
             lines.append(f"plot        {out['plot']}")
         typer.echo("\n".join(lines))
+    if out["diagnosis"]:
+        err_console.print(f"warning: non-finite values: {out['diagnosis']}", markup=False)
+    if out["solver_output"].strip():
+        if verbose:
+            err_console.print(out["solver_output"].rstrip(), markup=False, highlight=False)
+        else:
+            err_console.print("note: the solver printed warnings; rerun with --verbose to see them")
     if not out["success"]:
-        err_console.print(f"warning: TO did not converge ({out['status']}); the cost is of the last iterate")
+        why = f"{out['status']}: {out['message']}" if out["message"] else out["status"]
+        err_console.print(
+            f"warning: TO did not converge ({why}); the cost is of the last iterate", markup=False
+        )

@@ -18,6 +18,7 @@ from cacto_cli.learning.run_dir import (
     default_run_dir,
     read_run_config,
 )
+from cacto_cli.progress import set_verbose
 
 if TYPE_CHECKING:
     from cacto_cli.learning.reporting import Reporter
@@ -114,12 +115,16 @@ def train_command(
     iterations: int | None = typer.Option(
         None, "--iterations", help="Stop after this many iterations (resume later with --resume)."
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
+    ),
 ) -> None:
     """Train CACTO-SL: TO phases fill the replay buffer, then critic and actor updates, until max_updates.
 
     The run directory gets config.yaml, metrics.jsonl, buffer.h5 and checkpoints/NNNNNNN.h5.
     Ctrl-C or SIGTERM writes a checkpoint and prints how to resume.
     """
+    set_verbose(verbose)
     outcome = run_command(start_training, config, run_dir, seed, resume, workers, overrides, iterations)
     if outcome.stopped_by_signal is not None:
         typer.echo(

@@ -23,7 +23,7 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import Region
 from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.learning.run_dir import CONFIG_FILE
-from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.runner import DIVERGED_STATUS, TIMEOUT_STATUS, OCPTask, TOPool
 
 WarmStartFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 WARM_STARTS = ("naive", "policy", "both")
@@ -81,8 +81,16 @@ def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def summarize(costs: np.ndarray, successes: np.ndarray, times: np.ndarray | None = None) -> dict[str, Any]:
-    """Points, failures and cost statistics over the solved points (None where nothing was solved)."""
+def summarize(
+    costs: np.ndarray,
+    successes: np.ndarray,
+    times: np.ndarray | None = None,
+    statuses: list[str] | None = None,
+) -> dict[str, Any]:
+    """Points, failures and cost statistics over the solved points (None where nothing was solved).
+
+    With ``statuses``, the failures that were timeouts and diverged warm starts are counted too.
+    """
     costs = np.asarray(costs, dtype=float)
     ok = np.asarray(successes, dtype=bool) & np.isfinite(costs)
     solved = costs[ok]
@@ -91,6 +99,9 @@ def summarize(costs: np.ndarray, successes: np.ndarray, times: np.ndarray | None
         "solved": int(ok.sum()),
         "failures": int((~ok).sum()),
     }
+    if statuses is not None:
+        summary["timeouts"] = statuses.count(TIMEOUT_STATUS)
+        summary["diverged_warm_starts"] = statuses.count(DIVERGED_STATUS)
     if solved.size:
         q1, median, q3 = np.percentile(solved, [25, 50, 75])
         stats = {
@@ -211,7 +222,7 @@ def evaluate_grid(
         iterations=np.array([r.iterations for r in results], dtype=int),
         times=times,
         wall_time=wall,
-        summary=summarize(costs, successes, times),
+        summary=summarize(costs, successes, times, [r.status for r in results]),
         cost=loaded.cost,
         solutions=[(r.states, r.controls) for r in results],
     )

@@ -234,6 +234,11 @@ def _plain(value: Any) -> Any:
     return value
 
 
+# TO settings that cannot change a grid result: the solver cache's size, and the training-only
+# fallback (grid evaluation measures the warm start it is given and never falls back).
+_NO_EFFECT_ON_GRIDS = ("solver_cache_mb", "fallback")
+
+
 def cache_key(
     loaded: LoadedConfig,
     region: str,
@@ -263,7 +268,7 @@ def cache_key(
         "fix": {k: float(fix[k]) for k in sorted(fix)},
         "system": _plain(loaded.data["system"]),
         "cost": _plain(loaded.data["cost"]),
-        "to": _plain(loaded.data["to"]),
+        "to": {k: v for k, v in _plain(loaded.data["to"]).items() if k not in _NO_EFFECT_ON_GRIDS},
         "actor": actor_digest,
     }
 

@@ -18,6 +18,7 @@ ROW_COLUMNS = (
     ("iteration", "iter", "{:d}"),
     ("to_episodes", "TO episodes", "{:d}"),
     ("to_failures", "failed", "{:d}"),
+    ("to_fallbacks", "fallbacks", "{:d}"),
     ("mean_to_cost", "mean TO cost", "{:.3f}"),
     ("updates", "updates", "{:d}"),
     ("critic_value_loss", "V loss", "{:.3g}"),

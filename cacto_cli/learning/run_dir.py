@@ -17,7 +17,17 @@ BUFFER_FILE = "buffer.h5"
 EVAL_DIR = "eval"
 # Keys that may change when a run is resumed (they do not alter what the run computed so far); the
 # trainer leaves them out of the configuration hash that a checkpoint must match.
-RESUMABLE_KEYS = (("training", "max_updates"), ("training", "device"), ("executor", "workers"))
+# The robustness settings of TO are among them: a run that times out too eagerly can be continued
+# with a longer limit (what the next TO phases store may then differ from an uninterrupted run).
+RESUMABLE_KEYS = (
+    ("training", "max_updates"),
+    ("training", "device"),
+    ("executor", "workers"),
+    ("to", "max_seconds"),
+    ("to", "solver_cache_mb"),
+    ("to", "fallback"),
+    ("to", "warm_start_limit"),
+)
 
 
 def default_run_dir(config_path: str | os.PathLike[str], seed: int) -> Path:

@@ -31,7 +31,7 @@ from cacto_cli.learning.run_dir import BUFFER_FILE, METRICS_FILE, RESUMABLE_KEYS
 from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.storage import capture_rng_states, config_hash, restore_rng_states
-from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.runner import OCPTask, PhaseInterrupted, TOPool
 
 
 @dataclass
@@ -45,6 +45,9 @@ class Counters:
     to_episodes: int = 0
     to_failures: int = 0
     buffer_total_added: int = 0
+    to_fallbacks: int = 0  # TO problems solved again from the naive warm start
+    to_timeouts: int = 0
+    to_diverged_warm_starts: int = 0
 
 
 @dataclass
@@ -302,9 +305,12 @@ class Trainer:
         return x_init, t0_steps
 
     def run_to_phase(self, pool: TOPool) -> dict[str, Any]:
-        """TO phase: warm starts, solves, value gradients, buffer records."""
+        """TO phase: warm starts, solves (failed warm starts solved again from the naive one), value
+        gradients, buffer records. A stop request ends the phase at once and leaves the run as it was
+        before the phase (its initial states are drawn again on resume)."""
         system = self.loaded.system
         started = time.perf_counter()
+        rng_before = copy.deepcopy(self.rng.bit_generator.state)
         x_init, t0_steps = self.sample_problems()
         horizons = system.horizon - t0_steps
         if self.counters.iteration == 0:
@@ -317,8 +323,19 @@ class Trainer:
             for x, h, t0, (ws, wc) in zip(x_init, horizons, t0_steps, warm, strict=True)
         ]
         solve_started = time.perf_counter()
-        results = pool.solve_all(tasks, value_gradients=True, label=f"TO phase {self.counters.iteration + 1}")
+        try:
+            results = pool.solve_all(
+                tasks,
+                value_gradients=True,
+                label=f"TO phase {self.counters.iteration + 1}",
+                fallback=self.config["to"]["fallback"] == "naive",
+                should_stop=lambda: self.stop_signal is not None,
+            )
+        except PhaseInterrupted:
+            self.rng.bit_generator.state = rng_before
+            raise StopRequested from None
         solve_time = time.perf_counter() - solve_started
+        phase = pool.last_phase
         records = []
         costs = []
         failures = 0
@@ -343,10 +360,16 @@ class Trainer:
             self.buffer.add({key: np.concatenate([r[key] for r in records]) for key in records[0]})
         self.counters.to_episodes += len(tasks)
         self.counters.to_failures += failures
+        self.counters.to_fallbacks += phase.fallbacks
+        self.counters.to_timeouts += phase.timeouts
+        self.counters.to_diverged_warm_starts += phase.diverged_warm_starts
         self.counters.to_done = 1
         vx_time = float(sum(r.value_gradient_time for r in results))
         return {
             "to_failures_iteration": failures,
+            "to_fallbacks": phase.fallbacks,
+            "to_timeouts": phase.timeouts,
+            "to_diverged_warm_starts": phase.diverged_warm_starts,
             "mean_to_cost": float(np.mean(costs)) if costs else math.nan,
             "seconds_rollout": rollout_time,
             "seconds_to": solve_time,

@@ -8,8 +8,9 @@ state as the parameter p, and the equality constraints
 
 The objective and constraints are written with ``Function.map`` so the expression graph has a fixed
 size whatever H, then expanded to SX (``expand``) because SX callbacks are about twice as fast as MX
-ones inside the solver. One solver is built per horizon on first use and kept for the optimizer's
-lifetime; a solve only copies the warm start into preallocated arrays.
+ones inside the solver. One solver is built per horizon on first use and kept in a least-recently
+used cache within ``to.solver_cache_mb`` (:mod:`cacto_cli.to.solver_cache`); a solve only copies the
+warm start into preallocated arrays.
 
 Multiplier sign convention: CasADi reports ``lam_g`` for the Lagrangian L = J + lam_gᵀ g. With the
 constraint written as x_0 − p (not p − x_0), the sensitivity of the optimal cost is
@@ -31,6 +32,7 @@ import numpy as np
 from cacto_cli.config import SCHEMA
 from cacto_cli.errors import UserInputError
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
+from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 
 # IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
 IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
@@ -59,6 +61,15 @@ class SolveResult:
     value_gradient: np.ndarray | None = field(default=None)
     value_gradient_time: float = 0.0  # seconds of the DDP backward pass, when it ran
     tag: int | None = None
+    build_time: float = 0.0  # seconds spent building this horizon's solver (0 when it was cached)
+    # Set by the TO pool: the task's warm start was rejected as diverged (and replaced or failed),
+    # the result is a solve from the naive warm start after the first attempt failed (whose status
+    # is kept), what the solver printed, and a diagnosis of non-finite values.
+    diverged_warm_start: bool = False
+    fallback: bool = False
+    first_status: str = ""
+    solver_output: str = ""
+    diagnosis: str = ""
 
 
 @dataclass
@@ -93,25 +104,33 @@ class TrajectoryOptimizer:
     def __init__(self, problem: OptimalControlProblem, to_options: Mapping[str, Any] | None = None) -> None:
         self.problem = problem
         self.options = _options(to_options)
-        self._solvers: dict[tuple[int, bool], _Solver] = {}
+        self.solvers: SolverCache[_Solver] = SolverCache(int(self.options["solver_cache_mb"]) * 2**20)
 
     @property
     def cached_horizons(self) -> list[int]:
         """Horizons with a built solver."""
-        return sorted({h for h, _ in self._solvers})
+        return sorted({key[0] for key in self.solvers})  # type: ignore[index]
+
+    def _key(self, horizon: int, warm_multipliers: bool) -> tuple[int, bool]:
+        # IPOPT reads initial multipliers only with ``warm_start_init_point``, which otherwise makes
+        # the start worse (zero duals instead of least-squares ones), hence a separate solver for it.
+        return horizon, warm_multipliers and self.options["solver"] == "ipopt"
 
     def solver_for(self, horizon: int, warm_multipliers: bool = False) -> _Solver:
-        """The solver for horizon H, built on first use.
-
-        IPOPT reads initial multipliers only with ``warm_start_init_point``, which otherwise makes the
-        start worse (zero duals instead of least-squares ones), hence a separate solver for that case.
-        """
-        key = (horizon, warm_multipliers and self.options["solver"] == "ipopt")
-        solver = self._solvers.get(key)
+        """The solver for horizon H, built on first use (and cached within ``to.solver_cache_mb``)."""
+        key = self._key(horizon, warm_multipliers)
+        solver = self.solvers.get(key)
         if solver is None:
-            solver = self._build(horizon, key[1])
-            self._solvers[key] = solver
+            before = resident_bytes()
+            solver = self._build(*key)
+            self._charge(key, solver, before)
         return solver
+
+    def _charge(self, key: tuple[int, bool], solver: _Solver, before: int | None) -> None:
+        """Cache a new solver, charged the resident memory the process gained since ``before``."""
+        after = resident_bytes()
+        measured = None if before is None or after is None else after - before
+        self.solvers.put(key, solver, self.solvers.estimate(measured, key[0]))
 
     def _build(self, horizon: int, warm_multipliers: bool) -> _Solver:
         start = time.perf_counter()
@@ -224,7 +243,13 @@ class TrajectoryOptimizer:
             if not np.all(np.isfinite(lam_g0)):
                 raise UserInputError("warm-start multipliers are not finite (NaN or inf)")
             lam_g0 = lam_g0.reshape(-1)
-        solver = self.solver_for(horizon, lam_g0 is not None)
+        key = self._key(horizon, lam_g0 is not None)
+        solver = self.solvers.get(key)
+        built, before = solver is None, None
+        if solver is None:
+            # Charged after its first solve, which allocates the solver's workspace.
+            before = resident_bytes()
+            solver = self._build(*key)
         lam = lam_g0 if lam_g0 is not None and self.options["solver"] == "ipopt" else solver.zeros_g
         start = time.perf_counter()
         try:
@@ -232,10 +257,14 @@ class TrajectoryOptimizer:
             zeros_g = solver.zeros_g
             out = solver.function(w0, x_init, solver.lbx, solver.ubx, zeros_g, zeros_g, solver.zeros_x, lam)
         except RuntimeError as exc:  # an evaluation error inside CasADi; a failed solve, not a crash
-            return self._failure(x_init, horizon, w0, time.perf_counter() - start, str(exc))
-        wall = time.perf_counter() - start
-        stats = solver.function.stats()
-        return self._result(x_init, horizon, out, stats, wall)
+            result = self._failure(x_init, horizon, w0, time.perf_counter() - start, str(exc))
+        else:
+            wall = time.perf_counter() - start
+            result = self._result(x_init, horizon, out, solver.function.stats(), wall)
+        if built:
+            result.build_time = solver.build_time
+            self._charge(key, solver, before)
+        return result
 
     def _split(self, w: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
         n, m = self.problem.n, self.problem.m

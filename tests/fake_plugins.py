@@ -1,0 +1,119 @@
+"""Third-party plugins for tests, registered without installing anything.
+
+A directory holds a module and a ``*.dist-info`` folder (METADATA, entry_points.txt with group
+``cacto``, RECORD); with the directory on ``sys.path`` (or ``PYTHONPATH`` for a subprocess),
+``importlib.metadata`` finds it exactly as it finds an installed wheel. Spawned TO workers get the
+parent's ``sys.path``, so they load such a plugin too.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+
+def write_distribution(
+    root: Path,
+    source: str | None,
+    *,
+    dist: str,
+    module: str,
+    entry_name: str,
+    entry_value: str | None = None,
+    version: str = "0.1",
+) -> Path:
+    """Write ``module.py`` (unless ``source`` is None) and its dist-info into ``root``; returns ``root``."""
+    root.mkdir(parents=True, exist_ok=True)
+    module_file = f"{module}.py"
+    if source is not None:
+        (root / module_file).write_text(textwrap.dedent(source))
+    info = root / f"{dist}-{version}.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: {version}\n")
+    (info / "entry_points.txt").write_text(f"[cacto]\n{entry_name} = {entry_value or module}\n")
+    if source is not None:
+        (info / "RECORD").write_text(f"{module_file},,\n{info.name}/METADATA,,\n")
+    return root
+
+
+# Faults inside a TO worker, chosen by the environment variable CACTO_TEST_TO_FAULT (inherited by
+# the spawned workers): "stall" stalls every solve, "stall_x0=V" the solves from x_init[0] == V,
+# "stall_warm" the warm-started solves, "fail_warm" makes every warm-started solve fail. A stalled
+# solve sleeps inside TrajectoryOptimizer.solve, as fatrop spun inside its C code when started from a
+# NaN cost. The patch applies only in TO worker processes, never in the test process itself.
+TO_FAULTS_SOURCE = """
+import multiprocessing
+import os
+import time
+
+import numpy as np
+
+from cacto_cli import hookimpl
+import cacto_cli.to.engine as engine
+
+_solve = engine.TrajectoryOptimizer.solve
+
+
+def _faulty_solve(self, x_init, horizon, warm_states=None, warm_controls=None, *args, **kwargs):
+    fault = os.environ.get("CACTO_TEST_TO_FAULT", "")
+    warm = warm_states is not None or warm_controls is not None
+    stall = fault == "stall" or (fault == "stall_warm" and warm)
+    if fault.startswith("stall_x0="):
+        stall = float(np.asarray(x_init).reshape(-1)[0]) == float(fault.split("=", 1)[1])
+    if stall:
+        time.sleep(3600)
+    if fault == "fail_warm" and warm:
+        result = _solve(self, x_init, horizon, None, None, *args, **kwargs)
+        result.success, result.status, result.message = False, "Forced_Failure", "forced by the test"
+        return result
+    return _solve(self, x_init, horizon, warm_states, warm_controls, *args, **kwargs)
+
+
+if multiprocessing.current_process().name == "cacto-to-worker":
+    engine.TrajectoryOptimizer.solve = _faulty_solve
+
+
+@hookimpl
+def cacto_register_systems():
+    return []
+"""
+
+# Costs that are NaN for x < -5 (sqrt of a negative number) and finite at the load-time sample point:
+# ``sqrt_cost`` pulls towards the origin, ``edge_cost`` towards x = -6, so the solver's trial points
+# cross into the NaN region (CasADi then prints a warning per evaluation).
+NAN_COST_SOURCE = """
+import casadi as ca
+
+from cacto_cli import hookimpl
+from cacto_cli.contracts import Cost, CostPlugin
+
+
+def build_cost(system, options):
+    x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
+    p = system.end_effector(x)
+    running = ca.sqrt(p[0] + 5.0) + ca.sumsqr(p) + 1e-2 * ca.sumsqr(u)
+    return Cost(
+        name="sqrt_cost",
+        running=ca.Function("l", [x, u], [running]),
+        terminal=ca.Function("l_T", [x], [ca.sumsqr(p)]),
+    )
+
+
+def build_edge_cost(system, options):
+    x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
+    p = system.end_effector(x)
+    running = ca.sqrt(p[0] + 5.0) + 10 * (p[0] + 6.0) ** 2 + 1e-2 * ca.sumsqr(u)
+    return Cost(
+        name="edge_cost",
+        running=ca.Function("l", [x, u], [running]),
+        terminal=ca.Function("l_T", [x], [10 * (p[0] + 6.0) ** 2]),
+    )
+
+
+@hookimpl
+def cacto_register_costs():
+    return [
+        CostPlugin("sqrt_cost", "NaN left of x = -5", {}, build_cost),
+        CostPlugin("edge_cost", "NaN left of x = -5, minimum beyond it", {}, build_edge_cost),
+    ]
+"""
