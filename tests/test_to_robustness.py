@@ -377,9 +377,13 @@ def test_solver_cache_evicts_least_recently_used_within_its_budget() -> None:
     assert cache.put("huge", "H", 500) == ["a", "c"]  # the newest stays even beyond the budget
     assert list(cache) == ["huge"]
     # Sizes are at least the median bytes per stage seen so far.
-    sizer: SolverCache[str] = SolverCache(10**9)
+    sizer: SolverCache[str] = SolverCache(3000)
     assert sizer.estimate(1000, 10) == 1000
     assert sizer.estimate(0, 20) == 2000 and sizer.estimate(None, 5) == 500
+    sizer.put("x", "X", 2000)
+    sizer.put("y", "Y", 2000)  # evicts x: from now on freed memory is reused and measures small
+    assert sizer.evictions == 1
+    assert sizer.estimate(10, 10) == 1000  # the fresh-memory rate still holds
 
 
 def test_solver_cache_bounds_memory_and_rebuilds_the_same_solver(di) -> None:

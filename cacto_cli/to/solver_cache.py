@@ -7,8 +7,11 @@ uniformly, so a worker meets every horizon sooner or later; keeping every solver
 grew a car worker past 10 GB. The cache evicts the least recently used solvers instead.
 
 Sizes come from the process's resident memory, measured around a solver's build and first solve.
-When freed memory is reused that difference underestimates, so each size is at least the median
-bytes per stage seen so far times the solver's stages.
+That difference is exact only while the process grows into fresh memory: once solvers are evicted,
+a new one reuses their freed blocks and measures as almost nothing (measured: the median fell from
+105 to 13 KB per stage within 200 car solves, and the worker grew past 1.7 GB on a 768 MB budget).
+So the bytes per stage are calibrated on the builds before the first eviction, and every size is at
+least that rate times the solver's stages.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ Value = TypeVar("Value")
 
 _PAGE_SIZE = os.sysconf("SC_PAGE_SIZE") if hasattr(os, "sysconf") else 4096
 _SAMPLES_KEPT = 64
+# Bytes per stage where resident memory cannot be read (measured on Linux: 0.09–0.1 MB for the
+# shipped systems).
+_DEFAULT_BYTES_PER_STAGE = 128 * 1024
 
 
 def resident_bytes() -> int | None:
@@ -76,11 +82,12 @@ class SolverCache(Generic[Value]):
 
     def estimate(self, measured_bytes: int | None, stages: int) -> int:
         """Bytes to charge for a new solver of ``stages`` stages whose build measured ``measured_bytes``."""
-        if measured_bytes is not None and measured_bytes > 0 and stages > 0:
+        fresh_memory = self.evictions == 0
+        if fresh_memory and measured_bytes is not None and measured_bytes > 0 and stages > 0:
             self._bytes_per_stage.append(measured_bytes / stages)
             del self._bytes_per_stage[:-_SAMPLES_KEPT]
-        typical = statistics.median(self._bytes_per_stage) * stages if self._bytes_per_stage else 0.0
-        return int(max(measured_bytes or 0, typical))
+        rate = statistics.median(self._bytes_per_stage) if self._bytes_per_stage else _DEFAULT_BYTES_PER_STAGE
+        return int(max(measured_bytes or 0, rate * stages))
 
     def put(self, key: Hashable, value: Value, size_bytes: int) -> list[Hashable]:
         """Add a solver charged ``size_bytes``; returns the keys evicted to stay within the budget."""
