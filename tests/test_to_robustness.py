@@ -388,20 +388,20 @@ def test_solver_cache_evicts_least_recently_used_within_its_budget() -> None:
 
 def test_solver_cache_bounds_memory_and_rebuilds_the_same_solver(di) -> None:
     problem = OptimalControlProblem(di.system, di.cost)
-    bounded = TrajectoryOptimizer(problem, {**di.data["to"], "solver_cache_mb": 16})
+    bounded = TrajectoryOptimizer(problem, {**di.data["to"], "solver_cache_mb": 8})
     x0 = np.array([9.0, 2.0, 0.0, 0.0])
-    first = bounded.solve(x0, 80)
+    first = bounded.solve(x0, 64)
     start = resident_bytes()
-    for horizon in range(40, 80):
+    for horizon in range(40, 64):
         bounded.solve(x0, horizon)
     grown = None if start is None else resident_bytes() - start
-    assert bounded.solvers.total_bytes <= 16 * 2**20 and len(bounded.solvers) < 40
-    assert 80 not in bounded.cached_horizons and bounded.solvers.evictions > 0
-    again = bounded.solve(x0, 80)  # rebuilt after its eviction
+    assert bounded.solvers.total_bytes <= 8 * 2**20 and len(bounded.solvers) < 24
+    assert 64 not in bounded.cached_horizons and bounded.solvers.evictions > 0
+    again = bounded.solve(x0, 64)  # rebuilt after its eviction
     assert again.build_time > 0 and again.total_cost == first.total_cost
     np.testing.assert_array_equal(again.states, first.states)
-    if grown is not None:  # 40 solvers of 40–79 stages are ~150 MB when all kept
-        assert grown < 80 * 2**20
+    if grown is not None:  # 24 solvers of 40–63 stages are ~110 MB when all kept
+        assert grown < 50 * 2**20
 
 
 # --- grid evaluation measures the policy without fallback ------------------------------------------
