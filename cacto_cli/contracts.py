@@ -34,6 +34,14 @@ class PluginContractError(Exception):
     """A plugin that does not honour the contract (wrong shapes, non-finite values, missing pieces)."""
 
 
+class PluginUnavailableError(Exception):
+    """Raised by ``build`` when an optional dependency of the plugin is not installed.
+
+    The registry keeps the plugin, marked unavailable with this message (``cacto systems`` shows it);
+    using it is a one-line error with the message, while every other plugin works as usual.
+    """
+
+
 @dataclass(frozen=True)
 class Region:
     """A grid of initial states: a box over two (or one) state coordinates, meshed evenly.

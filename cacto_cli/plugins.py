@@ -23,6 +23,7 @@ from cacto_cli.contracts import (
     CostPlugin,
     PluginContractError,
     PluginOptionError,
+    PluginUnavailableError,
     System,
     SystemPlugin,
     validate_cost,
@@ -50,6 +51,8 @@ class Registered:
     version: str
     # A system built with its default options while it was validated (None for costs).
     default_system: System | None = None
+    # Why the plugin cannot be used here (a missing optional dependency); "" when it can.
+    unavailable: str = ""
 
 
 @dataclass
@@ -60,8 +63,12 @@ class Registry:
     costs: dict[str, Registered]
 
     def system(self, name: str) -> SystemPlugin:
-        """The system plugin called ``name``; a UserInputError suggests the closest name."""
-        return self._lookup(self.systems, "system", name).plugin  # type: ignore[return-value]
+        """The system plugin called ``name``; a UserInputError suggests the closest name or, for
+        a system whose optional dependencies are missing, says what to install."""
+        entry = self._lookup(self.systems, "system", name)
+        if entry.unavailable:
+            raise UserInputError(f"system {name!r} is not available: {entry.unavailable}")
+        return entry.plugin  # type: ignore[return-value]
 
     def cost(self, name: str) -> CostPlugin:
         """The cost plugin called ``name``; a UserInputError suggests the closest name."""
@@ -164,6 +171,10 @@ def build_registry(pm: pluggy.PluginManager) -> Registry:
             )
         try:
             default_system = validate_system(item.build(dict(item.options)))
+        except PluginUnavailableError as exc:
+            dist, version = _distribution_of(module.__name__)
+            systems[name] = Registered("system", item, module.__name__, dist, version, None, str(exc))
+            continue
         except (PluginContractError, PluginOptionError) as exc:
             raise UserInputError(f"plugin {label!r}: system {name!r} refused: {exc}") from exc
         except Exception as exc:

@@ -18,7 +18,10 @@ def list_plugins(registry: Registry | None = None) -> list[dict[str, str]]:
     rows = []
     for name, entry in registry.systems.items():
         system = entry.default_system
-        dims = f"n={system.n} m={system.m} dt={system.dt:g} T={system.horizon}"
+        if system is None:
+            dims = f"unavailable: {entry.unavailable}"
+        else:
+            dims = f"n={system.n} m={system.m} dt={system.dt:g} T={system.horizon}"
         rows.append(_row(name, "system", dims, entry))
     for name, entry in registry.costs.items():
         rows.append(_row(name, "cost", f"{len(entry.plugin.options)} options", entry))
