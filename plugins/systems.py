@@ -1,4 +1,4 @@
-"""Built-in systems: the 1-D toy, the 2-D single and double integrators, and the Dubins car."""
+"""Built-in systems: the 1-D toy, the 2-D single and double integrators, the Dubins car, the robots."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ import numpy as np
 
 from cacto_cli import hookimpl
 from cacto_cli.contracts import PluginContractError, PluginOptionError, Region, System, SystemPlugin
+from cacto_plugins.robots import ROBOT_SYSTEMS
 
 URDF_DIR = Path(__file__).parent / "urdf"
 
@@ -246,5 +247,5 @@ DUBINS = SystemPlugin(
 
 @hookimpl
 def cacto_register_systems() -> list[SystemPlugin]:
-    """The four built-in systems."""
-    return [SINGLE_INTEGRATOR_1D, SINGLE_INTEGRATOR, DOUBLE_INTEGRATOR, DUBINS]
+    """The built-in systems: four analytic ones and the URDF robots (``cacto_plugins.robots``)."""
+    return [SINGLE_INTEGRATOR_1D, SINGLE_INTEGRATOR, DOUBLE_INTEGRATOR, DUBINS, *ROBOT_SYSTEMS]
