@@ -1,0 +1,43 @@
+# The UR5 arm from example-robot-data (needs `pip install 'cacto[robots]'`): six revolute joints,
+# gravity, torque limits from the URDF (150 N·m for the first three joints, 28 N·m for the wrist).
+# The reference's task, reduced to the plane the end-effector cost sees today: bring tool0's (x, y)
+# to (0, 0.425) past an obstacle in front of the base. (The reference prices a 3-D target and three
+# ellipsoids; the surfaces of its two side ellipsoids pass through the target itself, so they are
+# left out here.)
+system:
+  name: ur5
+  dt: 0.01
+  horizon: 100                 # T: 1 s episodes (the reference's dt and horizon)
+  integrator: semi_implicit_euler
+cost:
+  name: reach_avoid
+  goal: [0.0, 0.425]
+  obstacles:
+    - {center: [0.0, 0.25], a: 0.5, b: 0.2}
+  w_d: 100.0
+  w_p: 5.0e+5
+  w_ob: 5.0e+6
+  w_u: 1.0
+  alpha: 50.0
+  alpha2: 50.0
+  c: 0.1
+  c_prime: 0.1
+  scale: 1.0e-5
+to:
+  max_iter: 1000
+  # Building one solver takes ~30 s (the exact Hessian of 100 stages of the UR5's dynamics) and
+  # an iteration ~0.1-0.2 s on a loaded 2-core machine: a solve needs minutes, not the default 60 s.
+  max_seconds: 600.0
+training:
+  # Every episode starts at t = 0, so each worker builds one solver (one per horizon length).
+  full_horizon_fraction: 1.0
+  # A short run; the reference trained the UR5 only briefly too (5 episodes per iteration).
+  e_update: 10
+  updates_per_iteration: [200, 300]
+  max_updates: 500
+  batch_size: 64
+  buffer_size: 32768
+  td_steps: 25
+  checkpoint_every: 250
+executor:
+  workers: 2
