@@ -13,6 +13,7 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from cacto_cli import __version__
 from cacto_cli.errors import CactoError, Terminated
@@ -50,7 +51,9 @@ def _root(
 def report_error(exc: CactoError) -> None:
     """Print a CactoError as one line on stderr."""
     label = "error" if exc.exit_code == 2 else "internal error"
-    message = " ".join(str(exc).split())
+    # Escaped: a message may hold square brackets, e.g. pip install 'cacto[robots]', that Rich
+    # would otherwise take for markup and drop.
+    message = escape(" ".join(str(exc).split()))
     err_console.print(f"[bold red]{label}:[/] {message}", markup=True, highlight=False)
 
 
