@@ -336,3 +336,20 @@ def test_without_example_robot_data_the_ur5_names_the_extra(monkeypatch) -> None
     assert registry.systems["manipulator_3dof"].default_system is not None
     with pytest.raises(PluginOptionError, match=r"example-robot-data is not installed .*cacto\[robots\]"):
         robots.URDF.build(options(robots.URDF, urdf=robots.UR5_URDF))
+
+
+def test_without_adam_a_robot_config_is_one_line_naming_the_extra_and_exit_2(monkeypatch) -> None:
+    def missing() -> None:
+        raise ud.PluginUnavailableError(f"needs adam-robotics: install the robots extra, {ud.ROBOTS_EXTRA}")
+
+    monkeypatch.setattr(ud, "require_adam", missing)
+    plugins.clear_registry_cache()
+    try:
+        result = CliRunner().invoke(app, ["solve", str(PLUGINS / "ur5.yaml"), "--x0", ",".join(["0"] * 12)])
+        double = CliRunner().invoke(app, ["solve", str(PLUGINS / "quickstart.yaml"), "--x0", "1,0,0,0"])
+    finally:
+        plugins.clear_registry_cache()
+    assert result.exit_code == 2, result.output
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "system 'ur5' is not available" in lines[0] and "cacto[robots]" in lines[0]
+    assert double.exit_code == 0, double.output
