@@ -82,3 +82,16 @@ def test_solve_from_config_plain_function() -> None:
     assert out["success"] and np.isfinite(out["total_cost"])
     with pytest.raises(UserInputError, match="--x0"):
         solve_from_config(DI, "1,2", overrides=["system.horizon=20"])
+
+
+def test_plot_of_a_failed_solve_with_nan_states_is_written(tmp_path: Path) -> None:
+    """A timed-out or failed solve returns NaN states; the plot covers the finite part."""
+    from cacto_cli.config import load_config
+    from cacto_cli.evaluation.plots import plot_trajectory
+
+    loaded = load_config(PLUGINS / "quickstart.yaml")
+    states = np.full((61, 4), np.nan)
+    states[:5] = [[10.0 - k, 0.0, 0.0, 0.0] for k in range(5)]
+    for label, data in (("partly", states), ("all", np.full((61, 4), np.nan))):
+        target = plot_trajectory(loaded, data, tmp_path / f"{label}.png")
+        assert Path(target).read_bytes()[:4] == b"\x89PNG"

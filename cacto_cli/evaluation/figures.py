@@ -86,12 +86,12 @@ def plot_rollouts(
                 (
                     end_effector_path(system, x0[None, :])[0],
                     _finite_rows(end_effector_path(system, rollout)),
-                    None if optimized is None else end_effector_path(system, optimized),
+                    None if optimized is None else _finite_rows(end_effector_path(system, optimized)),
                     c_roll,
                     c_opt,
                 )
             )
-        others = [None if s is None else end_effector_path(system, s) for s in naive]
+        others = [None if s is None else _finite_rows(end_effector_path(system, s)) for s in naive]
         lo = np.array([float(system.sampling_low[0]), float(system.sampling_low[1])])
         hi = np.array([float(system.sampling_high[0]), float(system.sampling_high[1])])
         # The view: the sampling box, widened to what the solutions reach (rollouts may fly off).

@@ -44,6 +44,8 @@ def draw_landscape(ax: Any, cost: Any, xlim: tuple[float, float], ylim: tuple[fl
 
 
 def _box(points: np.ndarray, base: tuple[float, float, float, float], margin: float = 1.0) -> tuple:
+    # A failed solve's states may be NaN: the view covers the finite points only.
+    points = np.vstack([points[np.all(np.isfinite(points), axis=1)], [base[0::2], base[1::2]]])
     lo = np.minimum(points.min(axis=0), base[0::2]) - margin
     hi = np.maximum(points.max(axis=0), base[1::2]) + margin
     return (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
