@@ -32,6 +32,10 @@ to:
   # loaded 2-core machine; the few that never return are cut at 20 s instead of 60.
   max_iter: 500
   max_seconds: 20.0
+  # The TO solutions themselves swing the light outer links fast (99th percentile of |q̇_wrist|
+  # 11 rad/s, 14× the sampling box's π/4; docs/results.md): at the default 10× a policy that
+  # imitates them is taken for diverged. 40× (31 rad/s, 8,000 N·m) still catches blow-ups.
+  warm_start_limit: 40.0
 training:
   # The reference's schedule (200 episodes per iteration, 17 iterations, 380,000 updates) would take
   # most of a day here; this keeps its step sizes and scales the run to about half an hour.
@@ -46,5 +50,9 @@ training:
   td_steps: 50                 # L = T/2, the reference's
   k_s: 1000.0
   checkpoint_every: 5000
+networks:
+  # u_max·tanh: the policy's torques stay within the 200 N·m limits, so its rollouts cannot spin
+  # the arm up without bound.
+  actor_output: tanh
 executor:
   workers: 2
