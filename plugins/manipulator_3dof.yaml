@@ -38,7 +38,7 @@ to:
   warm_start_limit: 40.0
 training:
   # The reference's schedule (200 episodes per iteration, 17 iterations, 380,000 updates) would take
-  # most of a day here; this keeps its step sizes and scales the run to about half an hour.
+  # most of a day here; this keeps its step sizes and scales the run to about 20 minutes.
   e_update: 100
   updates_per_iteration: [1000, 3000, 5000, 7000, 9000]
   max_updates: 25000
