@@ -7,12 +7,20 @@ whole batch at once through ``Function.map`` rather than a Python loop of single
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
 
 from cacto_cli.contracts import Cost, System
+
+if TYPE_CHECKING:
+    from cacto_cli.learning.casadi_torch import TorchFunction
+
+# Functions that torch_function translates, with the inputs each takes: "x" states, "u" controls.
+TRANSLATED_INPUTS = {"dynamics": ("x", "u"), "running_cost": ("x", "u"), "terminal_cost": ("x",)}
 
 
 @dataclass
@@ -22,6 +30,8 @@ class OptimalControlProblem:
     system: System
     cost: Cost
     _maps: dict[tuple[str, int], ca.Function] = field(default_factory=dict, repr=False)
+    _torch: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
+    untranslated: dict[str, str] = field(default_factory=dict, init=False, repr=False)
 
     def __post_init__(self) -> None:
         n, m = self.system.n, self.system.m
@@ -75,6 +85,42 @@ class OptimalControlProblem:
         if key not in self._maps:
             self._maps[key] = getattr(self, name).map(count)
         return self._maps[key]
+
+    def torch_function(self, name: str) -> TorchFunction | None:
+        """``getattr(self, name)`` as a batched torch function (see ``cacto_cli.learning.casadi_torch``).
+
+        Translated once and checked against CasADi on random states of the sampling box and controls
+        up to 1.5·u_max. None when that fails (the reason goes to ``self.untranslated[name]`` and,
+        once, as a one-line notice to stderr); callers then use the mapped CasADi function.
+        """
+        if name not in TRANSLATED_INPUTS:
+            raise ValueError(f"no torch translation for {name!r}; one of {', '.join(TRANSLATED_INPUTS)}")
+        if name not in self._torch:
+            from cacto_cli.learning.casadi_torch import UntranslatableFunction, self_check, translate
+
+            function = getattr(self, name)
+            try:
+                translated = translate(function)
+                self_check(function, translated, self._check_inputs(TRANSLATED_INPUTS[name]))
+            except UntranslatableFunction as exc:
+                translated = None
+                self.untranslated[name] = str(exc)
+                print(
+                    f"note: {name} of {self.system.name}/{self.cost.name} stays a mapped CasADi call "
+                    f"(no torch translation: {exc})",
+                    file=sys.stderr,
+                )
+            self._torch[name] = translated
+        return self._torch[name]
+
+    def _check_inputs(self, kinds: tuple[str, ...], count: int = 64) -> list[np.ndarray]:
+        rng = np.random.default_rng(0)
+        system = self.system
+        draws = {
+            "x": rng.uniform(system.sampling_low, system.sampling_high, size=(count, self.n)),
+            "u": rng.uniform(-1.5, 1.5, size=(count, self.m)) * np.asarray(system.control_max, dtype=float),
+        }
+        return [draws[kind] for kind in kinds]
 
     def step(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         """x_next for a batch: states (B, n), controls (B, m) -> (B, n)."""

@@ -1,7 +1,8 @@
 """Actor rollouts: simulate x_{k+1} = f(x_k, π(x̃_k)) for many episodes in one batch.
 
-All episodes advance together, one network call and one mapped CasADi call per time step; episodes
-with shorter horizons are simply cut from the batch result.
+All episodes advance together, one network call and one batched dynamics evaluation per time step
+(the plugin's dynamics translated to torch ops, or the mapped CasADi call where it cannot be
+translated); episodes with shorter horizons are simply cut from the batch result.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ def policy_rollout(
     states = np.empty((steps + 1, count, problem.n))
     controls = np.empty((steps, count, problem.m))
     states[0] = x_init
+    dynamics = problem.torch_function("dynamics")
     was_training = actor.training
     actor.eval()
     with torch.no_grad():
@@ -42,6 +44,10 @@ def policy_rollout(
             x_aug = np.concatenate([states[k], times[:, None]], axis=1)
             action = actor(torch.as_tensor(x_aug, dtype=torch.float32, device=device))
             controls[k] = action.double().cpu().numpy()
-            states[k + 1] = problem.step(states[k], controls[k])
+            if dynamics is None:
+                states[k + 1] = problem.step(states[k], controls[k])
+            else:  # float64 on the CPU, as the CasADi evaluation
+                (x_next,) = dynamics(torch.from_numpy(states[k]), torch.from_numpy(controls[k]))
+                states[k + 1] = x_next.reshape(count, -1).numpy()
     actor.train(was_training)
     return [(states[: h + 1, i].copy(), controls[:h, i].copy()) for i, h in enumerate(horizons)]
