@@ -103,6 +103,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "prioritized_epsilon": Field(1e-6, NUMBER, _positive, "> 0"),
         "checkpoint_every": Field(5000, int, _positive, "> 0"),
         "device": Field("cpu", str, choices=("cpu", "cuda", "auto")),
+        "compile": Field("auto", (str, bool), choices=("auto", "true", "false")),
         "seed": Field(0, int, _non_negative, ">= 0"),
     },
     "networks": {
@@ -138,11 +139,13 @@ def _type_name(kind: type | tuple[type, ...]) -> str:
         list: "a list",
         dict: "a mapping",
     }
+    if isinstance(kind, tuple):
+        return " or ".join(names.get(k, str(k)) for k in kind)
     return names.get(kind, str(kind))  # type: ignore[arg-type]
 
 
 def _type_ok(value: Any, kind: type | tuple[type, ...]) -> bool:
-    if isinstance(value, bool) and kind is not bool:
+    if isinstance(value, bool) and not (kind is bool or (isinstance(kind, tuple) and bool in kind)):
         return False
     if kind is float or kind == NUMBER:
         return isinstance(value, (int, float)) and math.isfinite(value)
@@ -311,6 +314,8 @@ def resolve_config(data: dict[str, Any], source: str, registry: Registry | None 
             full = f"{section}.{key}"
             if not _type_ok(value, spec.kind):
                 raise _fail(source, full, f"expected {_type_name(spec.kind)}, got {value!r}")
+            if isinstance(value, bool) and spec.choices:  # YAML reads true/false as booleans
+                value = "true" if value else "false"
             if spec.choices and value not in spec.choices:
                 hint = suggest(str(value), spec.choices)
                 raise _fail(source, full, f"must be one of {', '.join(spec.choices)}, got {value!r}{hint}")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tiny_runs import SMALL_NETS, TINY_TOY
+from tiny_runs import EAGER, SMALL_NETS, TINY_TOY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
@@ -55,6 +55,7 @@ CAR = [
     "networks.critic_hidden=[8]",
     "networks.actor_hidden=[8]",
     "executor.workers=1",
+    *EAGER,
 ]
 GRID = ["--region", "hard", "--mesh", "5", "--workers", "1"]  # 4 x 3 = 12 points
 

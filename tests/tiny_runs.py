@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-SMALL_NETS = ["networks.critic_hidden=[16, 16]", "networks.actor_hidden=[16, 16]", "executor.workers=1"]
+# Tiny runs keep the eager update: compiling it costs tens of seconds (test_compiled_update.py does).
+EAGER = ["training.compile=false"]
+SMALL_NETS = [
+    "networks.critic_hidden=[16, 16]",
+    "networks.actor_hidden=[16, 16]",
+    "executor.workers=1",
+    *EAGER,
+]
 # single_integrator_1d, H = 20: iterations of 15 and 25 updates (40 in all), checkpoints every 10.
 TINY_TOY = [
     "system.horizon=20",

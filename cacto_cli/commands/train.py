@@ -39,6 +39,7 @@ def start_training(
 ) -> TrainOutcome:
     """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
     # torch and the trainer load only when training actually starts (not for other commands).
+    from cacto_cli.learning.compiled_update import compile_decision
     from cacto_cli.learning.reporting import Reporter
     from cacto_cli.learning.trainer import select_device, train
 
@@ -64,7 +65,8 @@ def start_training(
         loaded = build_problem_parts(resolved, source)
         target = resume
         seed_value = int(resolved["training"]["seed"])
-        select_device(resolved["training"]["device"])  # before the stored config is rewritten
+        # Refused before the stored config is rewritten: cuda without a GPU, compile without a compiler.
+        compile_decision(resolved["training"]["compile"], select_device(resolved["training"]["device"]))
         if overrides:
             # Record the new value (these keys are left out of the hash a checkpoint must match).
             dump_config(resolved, resume / CONFIG_FILE)
@@ -86,7 +88,8 @@ def start_training(
         loaded = build_problem_parts(resolved, source)
         seed_value = int(resolved["training"]["seed"])
         target = run_dir or default_run_dir(config, seed_value)
-        select_device(resolved["training"]["device"])  # refuse cuda without a GPU before writing anything
+        # Refused before anything is written: cuda without a GPU, compile without a C++ compiler.
+        compile_decision(resolved["training"]["compile"], select_device(resolved["training"]["device"]))
         create_run_dir(target, resolved)
     n_workers = workers or int(loaded.data["executor"]["workers"])
     reporter.line(f"run directory: {target}")

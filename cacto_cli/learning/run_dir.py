@@ -22,6 +22,7 @@ EVAL_DIR = "eval"
 RESUMABLE_KEYS = (
     ("training", "max_updates"),
     ("training", "device"),
+    ("training", "compile"),
     ("executor", "workers"),
     ("to", "max_seconds"),
     ("to", "solver_cache_mb"),

@@ -23,6 +23,7 @@ import torch
 from cacto_cli.config import LoadedConfig
 from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.learning.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
+from cacto_cli.learning.compiled_update import CompiledUpdate, compile_decision
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
@@ -227,10 +228,55 @@ class Trainer:
             beta=self.settings["prioritized_beta"],
             epsilon=self.settings["prioritized_epsilon"],
         )
+        self.compiled_update = self.build_compiled_update()
         self.counters = Counters()
         self.metrics = MetricsLog(run_dir / METRICS_FILE)
         self.stop_signal: int | None = None
         self.block: list[UpdateStats] = []
+
+    def build_compiled_update(self) -> CompiledUpdate | None:
+        """The compiled network update when ``training.compile`` asks for it (None: eager)."""
+        use, line = compile_decision(self.settings["compile"], self.device)
+        if line:
+            self.reporter.line(line)
+        if not use:
+            return None
+        dynamics = self.problem.torch_function("dynamics")
+        running_cost = self.problem.torch_function("running_cost")
+        if dynamics is None or running_cost is None:
+            self.reporter.line("training.compile: the eager update runs (see the note above)")
+            return None
+        return CompiledUpdate(
+            self.actor,
+            self.critic,
+            self.target_critic,
+            self.actor_optimizer,
+            self.critic_optimizer,
+            dynamics,
+            running_cost,
+            self.loaded.system.dt,
+            self.settings,
+            notice=self.reporter.line,
+        )
+
+    def network_update(
+        self, batch: dict[str, torch.Tensor], weights: torch.Tensor | None
+    ) -> tuple[UpdateStats, torch.Tensor]:
+        """One update, compiled or eager (:func:`update_step`, the reference)."""
+        if self.compiled_update is None:
+            return update_step(
+                batch,
+                weights,
+                self.actor,
+                self.critic,
+                self.target_critic,
+                self.actor_optimizer,
+                self.critic_optimizer,
+                self.problem,
+                self.settings,
+            )
+        losses, td_errors = self.compiled_update(batch, weights)
+        return UpdateStats(*losses), td_errors
 
     # -- persistence -----------------------------------------------------------------------------
     def save(self) -> Path:
@@ -394,17 +440,7 @@ class Trainer:
                     if self.buffer.prioritized
                     else None
                 )
-                stats, td_errors = update_step(
-                    batch,
-                    w,
-                    self.actor,
-                    self.critic,
-                    self.target_critic,
-                    self.actor_optimizer,
-                    self.critic_optimizer,
-                    self.problem,
-                    self.settings,
-                )
+                stats, td_errors = self.network_update(batch, w)
                 if not all(math.isfinite(v) for v in asdict(stats).values()):
                     raise InternalFailure(
                         f"non-finite loss at update {self.counters.updates + 1} ({asdict(stats)}); "
@@ -443,6 +479,10 @@ class Trainer:
         k_i = updates_for_iteration(self.settings["updates_per_iteration"], self.counters.iteration)
         record["seconds_updates"] = self.run_updates(k_i)
         update_seconds = record["seconds_updates"]
+        compile_seconds = self.compiled_update.take_compile_seconds() if self.compiled_update else 0.0
+        if compile_seconds:
+            record["seconds_compile"] = compile_seconds  # inside seconds_updates, not in ms_per_update
+            update_seconds -= compile_seconds
         record["ms_per_update"] = 1000 * update_seconds / max(k_i, 1)
         record.update(self.summary_of_block())
         record.update(
