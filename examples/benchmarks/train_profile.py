@@ -56,7 +56,8 @@ def main() -> None:
         print(f"  {name:<36s} {seconds:9.1f} s")
     update_seconds = totals["network updates"] - totals["compilation (inside the updates)"]
     print(
-        f"  {'ms per update (compilation excluded)':<36s} {1000 * update_seconds / max(outcome.updates, 1):9.2f} ms"
+        f"  {'ms per update (compilation excluded)':<36s} "
+        f"{1000 * update_seconds / max(outcome.updates, 1):9.2f} ms"
     )
     print(f"  {'whole run (wall)':<36s} {wall:9.1f} s = {wall / 60:.1f} min")
     print(
