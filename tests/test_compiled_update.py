@@ -231,3 +231,27 @@ def test_compile_accepts_yaml_booleans_and_auto(tmp_path: Path) -> None:
     )
     assert result.exit_code == 2
     assert "training.compile" in result.output and "auto, true, false" in result.output
+
+
+def test_a_failed_compilation_falls_back_to_the_eager_update(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(compiled_module, "find_cpp_compiler", lambda: ("g++", "C++ compiler g++"))
+    reporter, printed = recording_reporter()
+    trainer = Trainer(load_config(TOY, COMPILED), tmp_path / "run", 2, reporter)
+    reference = Trainer(load_config(TOY, EAGER), tmp_path / "eager", 2, QUIET)
+
+    def broken(*_args: object) -> None:
+        raise RuntimeError("C++ compile error\nmore detail")
+
+    assert trainer.compiled_update is not None
+    trainer.compiled_update._function = broken
+    for batch, weights in random_batches(trainer, 3, seed=9):
+        stats, td = trainer.network_update(batch, weights)
+        expected, expected_td = reference.network_update(batch, weights)
+        assert stats == expected and torch.equal(td, expected_td)
+    assert trainer.compiled_update is None
+    lines = [line for line in printed.getvalue().splitlines() if "compilation failed" in line]
+    assert lines == [
+        "training.compile: compilation failed (RuntimeError: C++ compile error); the eager update runs"
+    ]

@@ -33,6 +33,7 @@ from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.targets import critic_loss, soft_update
 
 __all__ = [
+    "CompilationFailed",
     "CompiledUpdate",
     "compile_cache_dir",
     "compile_decision",
@@ -43,6 +44,10 @@ __all__ = [
 
 CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"
 COMPILE_OPTIONS = {"cpp_wrapper": True}
+
+
+class CompilationFailed(Exception):
+    """torch.compile could not build the update; nothing was changed (the message says why)."""
 
 
 def compile_cache_dir() -> Path:
@@ -216,6 +221,9 @@ class CompiledUpdate:
         self.compiled = False
         self.compile_seconds = 0.0  # the first call's time, until take_compile_seconds() reads it
         self.cache_dir = compile_cache_dir()
+        # trace_autograd_ops lets dynamo trace torch.autograd.grad, so both gradients (the Sobolev
+        # double backward included) and both optimizer steps land in one graph; fullgraph=True
+        # turns any graph break into an error (CompilationFailed) instead of a silently slower run.
         # A fresh set of networks is a fresh graph; dropping dynamo's frames of earlier ones (other
         # runs in this process) keeps its per-function recompilation limit out of the way.
         torch._dynamo.reset()
@@ -244,8 +252,16 @@ class CompiledUpdate:
                 f"compiling the network update (torch.compile; about a minute the first time, "
                 f"seconds once cached in {self.cache_dir}) ..."
             )
-        losses, td_errors = self._function(batch, weights, critic_state, actor_state)
-        if not self.compiled:
+        if self.compiled:
+            losses, td_errors = self._function(batch, weights, critic_state, actor_state)
+        else:
+            # Tracing and code generation finish before the graph runs, so a failure here has
+            # not touched the networks or the optimizers yet.
+            try:
+                losses, td_errors = self._function(batch, weights, critic_state, actor_state)
+            except Exception as exc:  # dynamo, inductor and the C++ compiler raise many types
+                first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                raise CompilationFailed(f"{type(exc).__name__}: {first_line[:300]}") from exc
             self.compiled = True
             self.compile_seconds = time.perf_counter() - started
             self.notice(f"network update compiled in {self.compile_seconds:.1f} s")

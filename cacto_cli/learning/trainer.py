@@ -23,7 +23,7 @@ import torch
 from cacto_cli.config import LoadedConfig
 from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.learning.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
-from cacto_cli.learning.compiled_update import CompiledUpdate, compile_decision
+from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
@@ -275,7 +275,12 @@ class Trainer:
                 self.problem,
                 self.settings,
             )
-        losses, td_errors = self.compiled_update(batch, weights)
+        try:
+            losses, td_errors = self.compiled_update(batch, weights)
+        except CompilationFailed as exc:
+            self.reporter.line(f"training.compile: compilation failed ({exc}); the eager update runs")
+            self.compiled_update = None
+            return self.network_update(batch, weights)
         return UpdateStats(*losses), td_errors
 
     # -- persistence -----------------------------------------------------------------------------
