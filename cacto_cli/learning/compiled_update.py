@@ -30,7 +30,7 @@ import torch
 from cacto_cli.errors import UserInputError
 from cacto_cli.learning.casadi_torch import TorchFunction
 from cacto_cli.learning.networks import Actor, Critic
-from cacto_cli.learning.targets import critic_loss, soft_update
+from cacto_cli.learning.targets import RECORD_FIELDS, critic_loss, soft_update
 
 __all__ = [
     "CompilationFailed",
@@ -246,6 +246,9 @@ class CompiledUpdate:
         """One update; returns (value loss, gradient loss, actor loss) and the TD errors."""
         critic_state = self._state(self.critic_optimizer)
         actor_state = self._state(self.actor_optimizer)
+        # The batch enters as a tuple in a fixed order, so one graph (and one cache entry) serves
+        # any dict order.
+        fields = tuple(batch[name] for name in RECORD_FIELDS)
         started = time.perf_counter()
         if not self.compiled:
             self.notice(
@@ -253,12 +256,12 @@ class CompiledUpdate:
                 f"seconds once cached in {self.cache_dir}) ..."
             )
         if self.compiled:
-            losses, td_errors = self._function(batch, weights, critic_state, actor_state)
+            losses, td_errors = self._function(fields, weights, critic_state, actor_state)
         else:
             # Tracing and code generation finish before the graph runs, so a failure here has
             # not touched the networks or the optimizers yet.
             try:
-                losses, td_errors = self._function(batch, weights, critic_state, actor_state)
+                losses, td_errors = self._function(fields, weights, critic_state, actor_state)
             except Exception as exc:  # dynamo, inductor and the C++ compiler raise many types
                 first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
                 raise CompilationFailed(f"{type(exc).__name__}: {first_line[:300]}") from exc
@@ -275,11 +278,12 @@ class CompiledUpdate:
 
     def _update(
         self,
-        batch: dict[str, torch.Tensor],
+        fields: tuple[torch.Tensor, ...],
         weights: torch.Tensor | None,
         critic_state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
         actor_state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
     ) -> tuple[torch.Tensor, torch.Tensor]:
+        batch = dict(zip(RECORD_FIELDS, fields, strict=True))
         critic_parameters = list(self.critic.parameters())
         actor_parameters = list(self.actor.parameters())
         loss = critic_loss(self.critic, self.target_critic, batch, self.k_s, weights)
