@@ -15,9 +15,10 @@ import pytest
 import torch
 
 from cacto_cli.contracts import Cost, System, validate_cost, validate_system
+from cacto_cli.errors import UserInputError
 from cacto_cli.learning.casadi_torch import UntranslatableFunction, translate
 from cacto_cli.learning.networks import Actor
-from cacto_cli.learning.rollout import policy_rollout
+from cacto_cli.learning.rollout import policy_rollout, rollout_dynamics
 from cacto_cli.plugins import get_registry
 from cacto_cli.problem import OptimalControlProblem, mapped_blocks
 
@@ -28,7 +29,7 @@ PAIRS = [
     (system, cost)
     for system in ("single_integrator_1d", "single_integrator", "double_integrator", "dubins")
     for cost in ("three_minima", "reach_avoid")
-] + [("pendulum", "tip_target")]
+] + [("manipulator_3dof", "reach_avoid"), ("ur5", "reach_avoid"), ("pendulum", "tip_target")]
 ARITHMETIC_ONLY = {"single_integrator_1d", "single_integrator", "double_integrator"}  # no libm calls
 
 
@@ -39,7 +40,11 @@ def build_problem(system_name: str, cost_name: str, monkeypatch: pytest.MonkeyPa
         system_plugin, cost_plugin = module.PENDULUM, module.TIP_TARGET
     else:
         registry = get_registry()
-        system_plugin, cost_plugin = registry.system(system_name), registry.cost(cost_name)
+        try:
+            system_plugin = registry.system(system_name)
+        except UserInputError as exc:  # a robot whose optional dependencies are missing
+            pytest.skip(str(exc))
+        cost_plugin = registry.cost(cost_name)
     system = validate_system(system_plugin.build(dict(system_plugin.options)))
     cost = validate_cost(cost_plugin.build(system, dict(cost_plugin.options)), system)
     return OptimalControlProblem(system, cost)
@@ -121,7 +126,9 @@ def test_autograd_jacobians_equal_casadi(
     assert_close(d_u.numpy(), l_u[:, 0, :], 1e-12)
 
 
-@pytest.mark.parametrize(("system_name", "cost_name"), [PAIRS[3], PAIRS[5], PAIRS[7], PAIRS[8]])
+@pytest.mark.parametrize(
+    ("system_name", "cost_name"), [pair for pair in PAIRS if pair[1] in ("reach_avoid", "tip_target")]
+)
 def test_matrix_and_sparse_outputs(system_name: str, cost_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The DDP derivative function (Jacobian and Hessian matrices, many structural zeros) translated."""
     problem = build_problem(system_name, cost_name, monkeypatch)
@@ -270,12 +277,12 @@ def test_untranslatable_dynamics_fall_back_to_casadi_with_a_notice(
         np.testing.assert_array_equal(c_a, c_b)
 
 
-@pytest.mark.parametrize("system_name", ["double_integrator", "dubins", "single_integrator_1d"])
-def test_translated_rollout_equals_the_casadi_step_loop(
-    system_name: str, monkeypatch: pytest.MonkeyPatch
-) -> None:
+@pytest.mark.parametrize("system_name", ["double_integrator", "dubins", "single_integrator_1d", "ur5"])
+def test_rollout_equals_the_casadi_step_loop(system_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     problem = build_problem(system_name, "reach_avoid", monkeypatch)
     system = problem.system
+    # Small graphs step in torch; the UR5's (about 1,900 instructions) through the mapped CasADi call.
+    assert (rollout_dynamics(problem) is None) == (system_name == "ur5")
     torch.manual_seed(1)
     actor = Actor(problem.n, problem.m, system.state_scale, system.horizon * system.dt, hidden=(16, 16))
     x0, _ = sample(problem, 6, seed=6)

@@ -8,9 +8,9 @@ torch code is needed. Arithmetic (+, −, ·, /, √) is IEEE-exact in both, so 
 CasADi's to the last bit; transcendental functions (sin, exp, …) come from torch's math library and
 may differ from CasADi's (the C library's) by a rounding step.
 
-A function that is not an SX function, or holds an operation without a torch counterpart (a call
-to an external or callback function, for instance), raises :class:`UntranslatableFunction`; the
-callers then keep the mapped CasADi evaluation.
+A function that is not an SX function, or holds an operation without an exact torch counterpart (a
+call to an external or callback function; ``erfinv``, which CasADi approximates to about 1e-6),
+raises :class:`UntranslatableFunction`; the callers then keep the mapped CasADi evaluation.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 from torch import fx
 
-__all__ = ["TorchFunction", "UntranslatableFunction", "translate"]
+__all__ = ["TorchFunction", "UntranslatableFunction", "self_check", "translate"]
 
 Operand = fx.Node | float
 
@@ -131,55 +131,55 @@ def _hypot(a: Any, b: Any) -> torch.Tensor:
     return torch.hypot(*_tensors(a, b))
 
 
-# CasADi operation code -> (name, arity, torch implementation). The implementations follow
+# CasADi operation code -> (arity, torch implementation). The implementations follow
 # casadi/core/calculus.hpp: sq(x) = x·x, twice(x) = x + x, inv(x) = 1/x, if_else_zero(c, x) = c ? x : 0.
-_OPERATIONS: dict[int, tuple[str, int, Callable[..., Any]]] = {
-    ca.OP_ADD: ("add", 2, operator.add),
-    ca.OP_SUB: ("sub", 2, operator.sub),
-    ca.OP_MUL: ("mul", 2, operator.mul),
-    ca.OP_DIV: ("div", 2, operator.truediv),
-    ca.OP_NEG: ("neg", 1, operator.neg),
-    ca.OP_EXP: ("exp", 1, torch.exp),
-    ca.OP_LOG: ("log", 1, torch.log),
-    ca.OP_POW: ("pow", 2, _pow),
-    ca.OP_CONSTPOW: ("constpow", 2, _pow),
-    ca.OP_SQRT: ("sqrt", 1, torch.sqrt),
-    ca.OP_SQ: ("sq", 1, _sq),
-    ca.OP_TWICE: ("twice", 1, _twice),
-    ca.OP_SIN: ("sin", 1, torch.sin),
-    ca.OP_COS: ("cos", 1, torch.cos),
-    ca.OP_TAN: ("tan", 1, torch.tan),
-    ca.OP_ASIN: ("asin", 1, torch.asin),
-    ca.OP_ACOS: ("acos", 1, torch.acos),
-    ca.OP_ATAN: ("atan", 1, torch.atan),
-    ca.OP_LT: ("lt", 2, _lt),
-    ca.OP_LE: ("le", 2, _le),
-    ca.OP_EQ: ("eq", 2, _eq),
-    ca.OP_NE: ("ne", 2, _ne),
-    ca.OP_NOT: ("not", 1, _not),
-    ca.OP_AND: ("and", 2, _and),
-    ca.OP_OR: ("or", 2, _or),
-    ca.OP_FLOOR: ("floor", 1, torch.floor),
-    ca.OP_CEIL: ("ceil", 1, torch.ceil),
-    ca.OP_FMOD: ("fmod", 2, _fmod),
-    ca.OP_FABS: ("fabs", 1, torch.abs),
-    ca.OP_SIGN: ("sign", 1, _sign),
-    ca.OP_COPYSIGN: ("copysign", 2, _copysign),
-    ca.OP_IF_ELSE_ZERO: ("if_else_zero", 2, _if_else_zero),
-    ca.OP_ERF: ("erf", 1, torch.erf),
-    ca.OP_FMIN: ("fmin", 2, _fmin),
-    ca.OP_FMAX: ("fmax", 2, _fmax),
-    ca.OP_INV: ("inv", 1, _inv),
-    ca.OP_SINH: ("sinh", 1, torch.sinh),
-    ca.OP_COSH: ("cosh", 1, torch.cosh),
-    ca.OP_TANH: ("tanh", 1, torch.tanh),
-    ca.OP_ASINH: ("asinh", 1, torch.asinh),
-    ca.OP_ACOSH: ("acosh", 1, torch.acosh),
-    ca.OP_ATANH: ("atanh", 1, torch.atanh),
-    ca.OP_ATAN2: ("atan2", 2, _atan2),
-    ca.OP_LOG1P: ("log1p", 1, torch.log1p),
-    ca.OP_EXPM1: ("expm1", 1, torch.expm1),
-    ca.OP_HYPOT: ("hypot", 2, _hypot),
+_OPERATIONS: dict[int, tuple[int, Callable[..., Any]]] = {
+    ca.OP_ADD: (2, operator.add),
+    ca.OP_SUB: (2, operator.sub),
+    ca.OP_MUL: (2, operator.mul),
+    ca.OP_DIV: (2, operator.truediv),
+    ca.OP_NEG: (1, operator.neg),
+    ca.OP_EXP: (1, torch.exp),
+    ca.OP_LOG: (1, torch.log),
+    ca.OP_POW: (2, _pow),
+    ca.OP_CONSTPOW: (2, _pow),
+    ca.OP_SQRT: (1, torch.sqrt),
+    ca.OP_SQ: (1, _sq),
+    ca.OP_TWICE: (1, _twice),
+    ca.OP_SIN: (1, torch.sin),
+    ca.OP_COS: (1, torch.cos),
+    ca.OP_TAN: (1, torch.tan),
+    ca.OP_ASIN: (1, torch.asin),
+    ca.OP_ACOS: (1, torch.acos),
+    ca.OP_ATAN: (1, torch.atan),
+    ca.OP_LT: (2, _lt),
+    ca.OP_LE: (2, _le),
+    ca.OP_EQ: (2, _eq),
+    ca.OP_NE: (2, _ne),
+    ca.OP_NOT: (1, _not),
+    ca.OP_AND: (2, _and),
+    ca.OP_OR: (2, _or),
+    ca.OP_FLOOR: (1, torch.floor),
+    ca.OP_CEIL: (1, torch.ceil),
+    ca.OP_FMOD: (2, _fmod),
+    ca.OP_FABS: (1, torch.abs),
+    ca.OP_SIGN: (1, _sign),
+    ca.OP_COPYSIGN: (2, _copysign),
+    ca.OP_IF_ELSE_ZERO: (2, _if_else_zero),
+    ca.OP_ERF: (1, torch.erf),
+    ca.OP_FMIN: (2, _fmin),
+    ca.OP_FMAX: (2, _fmax),
+    ca.OP_INV: (1, _inv),
+    ca.OP_SINH: (1, torch.sinh),
+    ca.OP_COSH: (1, torch.cosh),
+    ca.OP_TANH: (1, torch.tanh),
+    ca.OP_ASINH: (1, torch.asinh),
+    ca.OP_ACOSH: (1, torch.acosh),
+    ca.OP_ATANH: (1, torch.atanh),
+    ca.OP_ATAN2: (2, _atan2),
+    ca.OP_LOG1P: (1, torch.log1p),
+    ca.OP_EXPM1: (1, torch.expm1),
+    ca.OP_HYPOT: (2, _hypot),
 }
 _OPERATION_NAMES = {getattr(ca, name): name for name in dir(ca) if name.startswith("OP_")}
 
@@ -256,7 +256,7 @@ def translate(function: ca.Function) -> TorchFunction:
         elif op == ca.OP_ASSIGN:
             work[results[0]] = work[args[0]]
         elif op in _OPERATIONS:
-            _, arity, implementation = _OPERATIONS[op]
+            arity, implementation = _OPERATIONS[op]
             operands = [work[a] for a in args[:arity]]
             if all(isinstance(v, float) for v in operands):
                 work[results[0]] = _fold(implementation, operands)  # type: ignore[arg-type]

@@ -1,8 +1,8 @@
 """Actor rollouts: simulate x_{k+1} = f(x_k, π(x̃_k)) for many episodes in one batch.
 
 All episodes advance together, one network call and one batched dynamics evaluation per time step
-(the plugin's dynamics translated to torch ops, or the mapped CasADi call where it cannot be
-translated); episodes with shorter horizons are simply cut from the batch result.
+(the plugin's dynamics translated to torch ops where that is faster, otherwise the mapped CasADi
+call); episodes with shorter horizons are simply cut from the batch result.
 """
 
 from __future__ import annotations
@@ -10,8 +10,22 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from cacto_cli.learning.casadi_torch import TorchFunction
 from cacto_cli.learning.networks import Actor
 from cacto_cli.problem import OptimalControlProblem
+
+# Eager torch pays a few µs per operation whatever the batch, CasADi's mapped call a few ns per
+# operation and instance plus a fixed overhead. Per step at batch 200 (torch vs CasADi): double
+# integrator (20 SX instructions) 0.04 vs 0.16 ms, 3-DOF arm (242) 0.40 vs 0.49 ms, UR5 (1919)
+# 4.1 vs 1.5 ms. A fixed bound keeps the choice (and so the rollout's rounding) deterministic.
+TORCH_ROLLOUT_MAX_INSTRUCTIONS = 500
+
+
+def rollout_dynamics(problem: OptimalControlProblem) -> TorchFunction | None:
+    """The translated dynamics when a rollout should use them (small SX graphs), else None."""
+    if problem.dynamics.n_instructions() > TORCH_ROLLOUT_MAX_INSTRUCTIONS:
+        return None
+    return problem.torch_function("dynamics")
 
 
 def policy_rollout(
@@ -35,7 +49,7 @@ def policy_rollout(
     states = np.empty((steps + 1, count, problem.n))
     controls = np.empty((steps, count, problem.m))
     states[0] = x_init
-    dynamics = problem.torch_function("dynamics")
+    dynamics = rollout_dynamics(problem)
     was_training = actor.training
     actor.eval()
     with torch.no_grad():
