@@ -42,6 +42,10 @@ class PluginUnavailableError(Exception):
     """
 
 
+# The keys of a region in a configuration's ``evaluation.regions``.
+REGION_KEYS = frozenset({"axes", "low", "high", "mesh", "fixed", "sampled", "seed", "t0"})
+
+
 @dataclass(frozen=True)
 class Region:
     """A grid of initial states: a box over two (or one) state coordinates, meshed evenly.
@@ -192,20 +196,17 @@ def validate_system(system: Any) -> System:
     n, m = system.n, system.m
     if n == 0 or m == 0:
         raise PluginContractError("state_names and control_names must not be empty")
-    if not (isinstance(system.dt, (int, float)) and system.dt > 0 and math.isfinite(system.dt)):
-        raise PluginContractError(f"dt must be a positive number, got {system.dt!r}")
-    if not (isinstance(system.horizon, int) and system.horizon >= 2):
-        raise PluginContractError(f"horizon must be an integer >= 2, got {system.horizon!r}")
     _function_shape_check(system.dynamics, "dynamics", [n, m], [n])
     _function_shape_check(system.end_effector, "end_effector", [n], [2])
     low = _vector(system.sampling_low, n, "sampling_low")
     high = _vector(system.sampling_high, n, "sampling_high")
-    if np.any(low > high):
-        raise PluginContractError("sampling_low must not exceed sampling_high")
+    control_max = _vector(system.control_max, m, "control_max")
+    try:
+        check_system_fields(system.dt, system.horizon, low, high, control_max)
+    except PluginOptionError as exc:
+        raise PluginContractError(f"{exc.key} {exc.message}") from None
     if np.any(_vector(system.state_scale, n, "state_scale") <= 0):
         raise PluginContractError("state_scale must be positive")
-    if np.any(_vector(system.control_max, m, "control_max") <= 0):
-        raise PluginContractError("control_max must be positive")
     x = 0.5 * (low + high)
     u = 0.5 * system.control_max
     x_next = np.asarray(system.dynamics(x, u)).ravel()
@@ -219,6 +220,31 @@ def validate_system(system: Any) -> System:
         if states.ndim != 2 or states.shape[1] != n:
             raise PluginContractError(f"evaluation_states must have shape (k, {n}), got {states.shape}")
     return system
+
+
+def check_time_grid(dt: Any, horizon: Any) -> None:
+    """A positive finite time step and an integer horizon of at least 2 (PluginOptionError otherwise)."""
+    if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
+        raise PluginOptionError("dt", f"must be > 0, got {dt!r}")
+    if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 2:
+        raise PluginOptionError("horizon", f"must be an integer >= 2, got {horizon!r}")
+
+
+def check_sampling_box(sampling_low: np.ndarray, sampling_high: np.ndarray) -> None:
+    """A sampling box with extent in every component (PluginOptionError ``sampling_high`` otherwise)."""
+    if np.any(np.asarray(sampling_low) >= np.asarray(sampling_high)):
+        raise PluginOptionError("sampling_high", "must be greater than sampling_low in every component")
+
+
+def check_system_fields(
+    dt: Any, horizon: Any, sampling_low: np.ndarray, sampling_high: np.ndarray, control_max: np.ndarray
+) -> None:
+    """The rules of a system's time grid, sampling box and control limits, for plugins and the contract
+    alike: a :class:`PluginOptionError` names the field (a plugin's option of the same name)."""
+    check_time_grid(dt, horizon)
+    check_sampling_box(sampling_low, sampling_high)
+    if np.any(np.asarray(control_max) <= 0):
+        raise PluginOptionError("control_max", "must be positive")
 
 
 def validate_angle_states(angle_states: Any, state_names: tuple[str, ...]) -> None:

@@ -2,6 +2,10 @@
 
 ``UserInputError`` (exit 2) is for anything the user can fix: a bad file, key, value or option.
 ``InternalFailure`` (exit 1) is for a failure of the tool itself that is not the user's fault.
+
+The library does not know the command line: a bad argument of a library call is an
+:class:`InvalidArgument` naming the argument (``region``, ``mesh``, ``workers`` …), and the CLI
+layer reports it under the option the value came from (``--region``, ``--mesh``, ``--workers`` …).
 """
 
 from __future__ import annotations
@@ -27,3 +31,49 @@ class InternalFailure(CactoError):
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that the same clean-up runs (exit 143)."""
+
+
+class ConfigError(UserInputError):
+    """A configuration value that is wrong: ``source: key: message``."""
+
+    def __init__(self, source: str, key: str, message: str) -> None:
+        super().__init__(f"{source}: {key}: {message}")
+        self.source = source
+        self.key = key
+        self.message = message
+
+
+class InvalidArgument(UserInputError):
+    """A bad argument of a library call, e.g. an unknown region or a non-positive mesh.
+
+    ``argument`` names the parameter, ``item`` optionally the entry of it that is wrong (a state name
+    of ``fix``, a path of ``out_dir``), ``where`` optionally what it was checked against (a run).
+    :meth:`render` spells the message with any name for the argument; the CLI passes the option.
+    """
+
+    def __init__(self, argument: str, message: str, *, item: str | None = None, where: str = "") -> None:
+        self.argument = argument
+        self.message = message
+        self.item = item
+        self.where = where
+        super().__init__(self.render(argument))
+
+    def render(self, name: str) -> str:
+        """``[where: ]name[ item]: message``."""
+        head = name if self.item is None else f"{name} {self.item}"
+        text = f"{head}: {self.message}"
+        return f"{self.where}: {text}" if self.where else text
+
+
+class RegionError(InvalidArgument):
+    """An evaluation region that the run's system does not have."""
+
+    def __init__(self, region: str, valid: list[str], where: str = "") -> None:
+        names = ", ".join(sorted(valid)) or "none"
+        super().__init__("region", f"unknown region {region!r}; valid regions: {names}", where=where)
+        self.region = region
+        self.valid = sorted(valid)
+
+
+class WarmStartError(UserInputError):
+    """A warm start that TO cannot start from: wrong shapes or values that are not finite."""

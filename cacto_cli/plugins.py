@@ -31,7 +31,15 @@ from cacto_cli.contracts import (
 )
 from cacto_cli.errors import UserInputError
 
-__all__ = ["Registry", "build_registry", "create_plugin_manager", "get_registry", "hookimpl"]
+__all__ = [
+    "PluginIndex",
+    "Registry",
+    "build_registry",
+    "create_plugin_manager",
+    "get_registry",
+    "hookimpl",
+    "plugin_index",
+]
 
 ENTRY_POINT_GROUP = "cacto"
 BUILTIN_DISTRIBUTION = "cacto"
@@ -79,6 +87,64 @@ class Registry:
         if name in table:
             return table[name]
         raise UserInputError(f"unknown {kind} {name!r}{suggest(name, table)}")
+
+
+@dataclass(frozen=True)
+class Offered:
+    """A system or cost as a plugin module offers it: neither built nor checked yet."""
+
+    plugin: SystemPlugin | CostPlugin
+    module: str
+
+
+@dataclass
+class PluginIndex:
+    """Every system and cost the loaded plugin modules offer, by name, without building any.
+
+    A TO worker looks its two plugins up here: the registry builds and checks every system and cost
+    (a Pinocchio model among them), which the parent process has already done.
+    """
+
+    systems: dict[str, Offered]
+    costs: dict[str, Offered]
+
+    def system(self, name: str) -> SystemPlugin:
+        """The system plugin called ``name``."""
+        return self._lookup(self.systems, "system", name).plugin  # type: ignore[return-value]
+
+    def cost(self, name: str) -> CostPlugin:
+        """The cost plugin called ``name``."""
+        return self._lookup(self.costs, "cost", name).plugin  # type: ignore[return-value]
+
+    @staticmethod
+    def _lookup(table: dict[str, Offered], kind: str, name: str) -> Offered:
+        if name in table:
+            return table[name]
+        raise UserInputError(f"unknown {kind} {name!r}{suggest(name, table)}")
+
+
+def index_plugins(pm: pluggy.PluginManager) -> PluginIndex:
+    """The systems and costs of every registered plugin module (the first of a name wins)."""
+    systems: dict[str, Offered] = {}
+    costs: dict[str, Offered] = {}
+    for hook, table, kind in (
+        ("cacto_register_systems", systems, SystemPlugin),
+        ("cacto_register_costs", costs, CostPlugin),
+    ):
+        for module, _label, item in _collect(pm, hook, hook.split("_")[-1][:-1]):
+            if isinstance(item, kind):
+                table.setdefault(item.name, Offered(item, module.__name__))
+    return PluginIndex(systems, costs)
+
+
+@lru_cache(maxsize=1)
+def _cached_index(autoload_flag: str) -> PluginIndex:
+    return index_plugins(create_plugin_manager())
+
+
+def plugin_index() -> PluginIndex:
+    """The process-wide :class:`PluginIndex` (plugin modules imported once, nothing built)."""
+    return _cached_index(os.environ.get("CACTO_DISABLE_PLUGIN_AUTOLOAD", ""))
 
 
 def suggest(name: str, candidates: Iterable[str]) -> str:
@@ -141,7 +207,7 @@ def create_plugin_manager(autoload: bool | None = None) -> pluggy.PluginManager:
     return pm
 
 
-def _collect(pm: pluggy.PluginManager, hook_name: str, kind: str) -> list[tuple[Any, Any]]:
+def _collect(pm: pluggy.PluginManager, hook_name: str, kind: str) -> list[tuple[Any, str, Any]]:
     """Call one hook per plugin so that each result is attributed to the module that gave it."""
     out = []
     for impl in getattr(pm.hook, hook_name).get_hookimpls():
@@ -214,5 +280,6 @@ def get_registry() -> Registry:
 
 
 def clear_registry_cache() -> None:
-    """Forget the cached registry (tests that add plugins at run time call this)."""
+    """Forget the cached registry and index (tests that add plugins at run time call this)."""
     _cached_registry.cache_clear()
+    _cached_index.cache_clear()

@@ -15,7 +15,15 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cacto_cli.contracts import PluginOptionError, PluginUnavailableError, Region, System, SystemPlugin
+from cacto_cli.contracts import (
+    PluginOptionError,
+    PluginUnavailableError,
+    Region,
+    System,
+    SystemPlugin,
+    check_sampling_box,
+    check_time_grid,
+)
 from cacto_plugins import urdf_dynamics as ud
 
 # The reference's sampling box for both arms: q ∈ [−π, π], q̇ ∈ [−π/4, π/4].
@@ -43,11 +51,8 @@ def _numbers(options: Mapping[str, Any], key: str, size: int, allow_empty: bool 
 
 def _common(options: Mapping[str, Any]) -> tuple[float, int]:
     dt = float(options["dt"])
-    if not dt > 0:
-        raise PluginOptionError("dt", f"must be > 0, got {dt}")
     horizon = options["horizon"]
-    if not isinstance(horizon, int) or isinstance(horizon, bool) or horizon < 2:
-        raise PluginOptionError("horizon", f"must be an integer >= 2, got {horizon!r}")
+    check_time_grid(dt, horizon)  # the contract's rules, named by option
     return dt, horizon
 
 
@@ -111,8 +116,7 @@ def build_robot(
     default_high = np.r_[np.full(n, DEFAULT_POSITION_RANGE), np.full(n, DEFAULT_VELOCITY_RANGE)]
     low = -default_high if low is None else low
     high = default_high if high is None else high
-    if np.any(low >= high):
-        raise PluginOptionError("sampling_high", "must be greater than sampling_low in every component")
+    check_sampling_box(low, high)
 
     ud.require_adam()
     acceleration = ud.forward_dynamics(path, tuple(joints), tuple(gravity.tolist()), tuple(damping.tolist()))

@@ -11,7 +11,14 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import hookimpl
-from cacto_cli.contracts import PluginContractError, PluginOptionError, Region, System, SystemPlugin
+from cacto_cli.contracts import (
+    PluginContractError,
+    PluginOptionError,
+    Region,
+    System,
+    SystemPlugin,
+    check_system_fields,
+)
 from cacto_plugins.robots import ROBOT_SYSTEMS
 
 URDF_DIR = Path(__file__).parent / "urdf"
@@ -31,18 +38,11 @@ def _float_list(options: Mapping[str, Any], key: str, size: int) -> np.ndarray:
 
 def _common(options: Mapping[str, Any], n: int, m: int) -> dict[str, Any]:
     dt = float(options["dt"])
-    if not dt > 0:
-        raise PluginOptionError("dt", f"must be > 0, got {dt}")
     horizon = options["horizon"]
-    if not isinstance(horizon, int) or horizon < 2:
-        raise PluginOptionError("horizon", f"must be an integer >= 2, got {horizon!r}")
     low = _float_list(options, "sampling_low", n)
     high = _float_list(options, "sampling_high", n)
-    if np.any(low >= high):
-        raise PluginOptionError("sampling_high", "must be greater than sampling_low in every component")
     control_max = _float_list(options, "control_max", m)
-    if np.any(control_max <= 0):
-        raise PluginOptionError("control_max", "must be positive")
+    check_system_fields(dt, horizon, low, high, control_max)  # the contract's rules, named by option
     return {
         "dt": dt,
         "horizon": horizon,

@@ -15,17 +15,12 @@ from typer.testing import CliRunner
 
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
-from cacto_cli.evaluation.policy import (
-    IMPROVEMENT_RTOL,
-    PolicyWarmStart,
-    improvement,
-    open_run,
-    point_outcomes,
-    read_policy,
-)
+from cacto_cli.evaluation.comparison import IMPROVEMENT_RTOL, improvement, point_outcomes
+from cacto_cli.evaluation.warm_starts import PolicyWarmStart
 from cacto_cli.learning.checkpoint import latest_checkpoint
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.run_dir import RunDir
 from cacto_cli.to.runner import TOPool
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
@@ -114,9 +109,10 @@ def test_grid_eval_policy_writes_consistent_outputs(runs: dict[str, Path], tmp_p
     assert record["summary"]["mean"] == pytest.approx(csv_costs[ok].mean(), rel=1e-12)
     assert record["warm_start"] == "policy"
     # The warm start is the actor's rollout from each x0 (t = 0, full horizon): the rollout costs match.
-    loaded = open_run(run)
+    opened = RunDir.open(run)
+    loaded = opened.loaded
     problem = OptimalControlProblem(loaded.system, loaded.cost)
-    warm = PolicyWarmStart(read_policy(latest_checkpoint(run), loaded).actor, problem, 0, 20)
+    warm = PolicyWarmStart(opened.load_policy(latest_checkpoint(run)).actor, problem, 0, 20)
     states = np.array([[float(r[n]) for n in loaded.system.state_names] for r in rows])
     warm(states)
     assert printed["rollout"]["mean"] == pytest.approx(np.nanmean(warm.costs()), rel=1e-9)
@@ -145,10 +141,10 @@ def test_both_reports_per_point_costs_and_the_improvement_count(
 
 
 def test_improvement_counts_on_known_costs(runs: dict[str, Path]) -> None:
-    from cacto_cli.evaluation.grid import evaluate_grid
+    from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
 
-    loaded = open_run(runs["sl"])
-    naive = evaluate_grid(loaded, "hard", None, mesh=7.5, progress="off")  # 3 x 2 points
+    loaded = RunDir.open(runs["sl"]).loaded
+    naive = evaluate_grid(loaded, GridSpec("hard", 7.5), None, progress="off")  # 3 x 2 points
     assert naive.successes.all()
     costs = naive.costs.copy()
     costs[0] -= 1.0  # improved
@@ -255,9 +251,10 @@ def test_evaluate_toy_writes_value_gradient_and_policy_plots(runs: dict[str, Pat
     assert len(states) == 9  # the system's evaluation states
     assert len(_rows(files["csv"])) == 9
     # Pure rollout cost: running costs + terminal cost of the actor's rollout from x0.
-    loaded = open_run(run)
+    opened = RunDir.open(run)
+    loaded = opened.loaded
     problem = OptimalControlProblem(loaded.system, loaded.cost)
-    warm = PolicyWarmStart(read_policy(latest_checkpoint(run), loaded).actor, problem, 0, 20)
+    warm = PolicyWarmStart(opened.load_policy(latest_checkpoint(run)).actor, problem, 0, 20)
     rollout_states, rollout_controls = warm(np.array([s["x0"] for s in states]))
     expected = [
         problem.trajectory_costs(s, c).sum() for s, c in zip(rollout_states, rollout_controls, strict=True)

@@ -12,9 +12,12 @@ import pytest
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
+from cacto_cli.commands.options import parse_fix
 from cacto_cli.config import load_config
 from cacto_cli.errors import InternalFailure, UserInputError
-from cacto_cli.evaluation.grid import evaluate_grid, parse_fix, summarize, write_grid_outputs
+from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
+from cacto_cli.evaluation.outputs import write_grid_outputs
+from cacto_cli.evaluation.results import summarize
 from cacto_cli.problem import rollout_naive
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
@@ -52,12 +55,12 @@ def test_parse_fix() -> None:
 
 def test_unknown_region_names_the_valid_ones(short_di) -> None:
     with pytest.raises(UserInputError, match=r"unknown region 'easy'; valid regions: full, hard"):
-        evaluate_grid(short_di, "easy")
+        evaluate_grid(short_di, GridSpec("easy"))
 
 
 def test_fixing_an_axis_is_refused(short_di) -> None:
     with pytest.raises(UserInputError, match="grid axis"):
-        evaluate_grid(short_di, "hard", fix={"x": 1.0})
+        evaluate_grid(short_di, GridSpec("hard", fix={"x": 1.0}))
 
 
 def test_custom_warm_start_callable_and_outputs(short_di, tmp_path: Path) -> None:
@@ -70,8 +73,8 @@ def test_custom_warm_start_callable_and_outputs(short_di, tmp_path: Path) -> Non
         pairs = [rollout_naive(x, horizon, m) for x in states]
         return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
 
-    naive = evaluate_grid(short_di, "hard", None, mesh=5.0, fix={"vx": 0.5}, progress="off")
-    custom = evaluate_grid(short_di, "hard", naive_batch, mesh=5.0, fix={"vx": 0.5}, progress="off")
+    naive = evaluate_grid(short_di, GridSpec("hard", 5.0, {"vx": 0.5}), None, progress="off")
+    custom = evaluate_grid(short_di, GridSpec("hard", 5.0, {"vx": 0.5}), naive_batch, progress="off")
     assert calls == [(12, 4)] and naive.points == 12
     assert [len(v) for v in naive.axis_values] == [4, 3]
     assert np.all(naive.initial_states[:, 2] == 0.5)
@@ -86,7 +89,7 @@ def test_warm_start_of_the_wrong_shape_is_an_internal_failure(short_di) -> None:
         return np.zeros((len(states), 3, 4)), np.zeros((len(states), 2, 2))
 
     with pytest.raises(InternalFailure, match="warm start returned states"):
-        evaluate_grid(short_di, "hard", broken, mesh=5.0, progress="off")
+        evaluate_grid(short_di, GridSpec("hard", 5.0), broken, progress="off")
 
 
 def test_grid_eval_policy_on_a_config_needs_a_run_directory(tmp_path: Path) -> None:

@@ -87,7 +87,7 @@ def test_solve_from_config_plain_function() -> None:
 def test_plot_of_a_failed_solve_with_nan_states_is_written(tmp_path: Path) -> None:
     """A timed-out or failed solve returns NaN states; the plot covers the finite part."""
     from cacto_cli.config import load_config
-    from cacto_cli.evaluation.plots import plot_trajectory
+    from cacto_cli.evaluation.figures import plot_trajectory
 
     loaded = load_config(PLUGINS / "quickstart.yaml")
     states = np.full((61, 4), np.nan)

@@ -140,19 +140,19 @@ def _tasks(count: int, seed: int = 0) -> list[OCPTask]:
     tasks = []
     for i in range(count):
         x0 = np.r_[rng.uniform(-15, 15, 2), rng.uniform(-2, 2, 2)]
-        tasks.append(OCPTask(x0, int(rng.integers(5, HORIZON + 1)), tag=100 + i))
+        tasks.append(OCPTask(x0, int(rng.integers(5, HORIZON + 1)), point=100 + i))
     return tasks
 
 
 def test_runner_same_costs_with_one_and_two_workers(di: tuple) -> None:
     loaded, _, _ = di
     tasks = _tasks(16)
-    with TOPool(loaded.data, 1, progress="off") as pool:
+    with TOPool(loaded.problem_spec, 1, progress="off") as pool:
         serial = pool.solve_all(tasks)
-    with TOPool(loaded.data, 2, progress="off") as pool:
+    with TOPool(loaded.problem_spec, 2, progress="off") as pool:
         parallel = pool.solve_all(tasks)
         again = pool.solve_all(tasks[:4], value_gradients=False)  # the pool serves several phases
-    assert [r.tag for r in serial] == [r.tag for r in parallel] == [t.tag for t in tasks]
+    assert [r.point for r in serial] == [r.point for r in parallel] == [t.point for t in tasks]
     assert all(r.success for r in serial + parallel)
     np.testing.assert_allclose([r.total_cost for r in parallel], [r.total_cost for r in serial], rtol=1e-9)
     for task, r in zip(tasks, parallel, strict=True):
@@ -166,7 +166,7 @@ def test_runner_bad_warm_start_fails_only_that_task(di: tuple, capsys: pytest.Ca
     x0 = np.array([4.0, 1.0, 0.0, 0.0])
     bad_states = np.full((11, 4), np.nan)
     tasks = [OCPTask(x0, 10), OCPTask(x0, 10, bad_states, np.zeros((10, 2))), OCPTask(x0, 12)]
-    with TOPool(loaded.data, 1, progress="line") as pool:
+    with TOPool(loaded.problem_spec, 1, progress="line") as pool:
         results = pool.solve_all(tasks, label="TO test")
     assert [r.success for r in results] == [True, False, True]
     assert results[1].status == "Diverged_Warm_Start" and "not finite" in results[1].message
@@ -178,7 +178,7 @@ def test_runner_bad_warm_start_fails_only_that_task(di: tuple, capsys: pytest.Ca
 def test_a_killed_worker_is_replaced_and_the_phase_completes_with_the_same_results() -> None:
     loaded = load_config("plugins/double_integrator.yaml", ["system.horizon=10"])
     tasks = [OCPTask(x_init=np.array([5.0 + i, 1.0, 0.0, 0.0]), horizon=10) for i in range(6)]
-    with TOPool(loaded.data, workers=2, progress="off") as pool:
+    with TOPool(loaded.problem_spec, workers=2, progress="off") as pool:
         before = pool.solve_all(tasks, value_gradients=False)
         victim = pool.worker_pids[0]
         os.kill(victim, signal.SIGKILL)

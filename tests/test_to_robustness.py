@@ -20,7 +20,7 @@ from tiny_runs import TINY_TOY
 from cacto_cli import plugins, progress
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
-from cacto_cli.evaluation.grid import evaluate_grid
+from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
 from cacto_cli.learning.checkpoint import list_checkpoints, load_checkpoint
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.run_dir import METRICS_FILE, MetricsLog
@@ -92,7 +92,7 @@ def test_divergence_rule_on_the_car() -> None:
 def test_warm_start_of_1e7_falls_back_to_naive_on_a_shipped_system(di) -> None:
     x0 = np.array([5.0, 1.0, 0.0, 0.0])
     huge = OCPTask(x0, H, np.full((H + 1, 4), 1e7), np.full((H, 2), 1e7))
-    with TOPool(di.data, 1, progress="off") as pool:
+    with TOPool(di.problem_spec, 1, progress="off") as pool:
         with_fallback = pool.solve_all([OCPTask(x0, H), huge], fallback=True)
         stats = pool.last_phase
         without = pool.solve_all([huge], fallback=False)[0]
@@ -124,7 +124,7 @@ def test_warm_start_of_1e7_falls_back_on_a_plugin_system(
         loaded = load_config(REPO / "examples/plugin-pendulum/pendulum.yaml", ["system.horizon=30"])
         x0 = np.array([0.5, 0.0])
         task = OCPTask(x0, 30, np.full((31, 2), 1e7), np.full((30, 1), 1e7))
-        with TOPool(loaded.data, 1, progress="off") as pool:
+        with TOPool(loaded.problem_spec, 1, progress="off") as pool:
             (result,) = pool.solve_all([task], fallback=True)
     finally:
         plugins.clear_registry_cache()
@@ -137,7 +137,7 @@ def test_warm_start_of_1e7_falls_back_on_a_plugin_system(
 def test_stalled_solve_times_out_and_its_worker_is_replaced(di, faults) -> None:
     faults("stall_x0=123")
     tasks = [OCPTask(np.array([x, 1.0, 0.0, 0.0]), H) for x in (4.0, 123.0, 6.0, 8.0)]
-    with TOPool(di.data, 2, progress="off") as pool:
+    with TOPool(di.problem_spec, 2, progress="off") as pool:
         before = set(pool.worker_pids)
         started = time.perf_counter()
         results = pool.solve_all(tasks, value_gradients=False)
@@ -155,7 +155,7 @@ def test_timed_out_warm_start_falls_back_to_naive(di, faults) -> None:
     faults("stall_warm")
     x0 = np.array([7.0, -2.0, 0.0, 0.0])
     warm = OCPTask(x0, H, np.tile(x0, (H + 1, 1)), np.zeros((H, 2)))
-    with TOPool(di.data, 1, progress="off") as pool:
+    with TOPool(di.problem_spec, 1, progress="off") as pool:
         (result,) = pool.solve_all([warm], fallback=True)
         stats = pool.last_phase
     assert result.success and result.fallback and result.first_status == TIMEOUT_STATUS
@@ -174,7 +174,9 @@ def test_should_stop_ends_a_stuck_phase_and_kills_its_workers(di, faults) -> Non
     faults("stall")
     tasks = [OCPTask(np.array([x, 0.0, 0.0, 0.0]), H) for x in (3.0, 4.0)]
     asked = time.perf_counter()
-    pool = TOPool(load_config(PLUGINS / "double_integrator.yaml", [f"system.horizon={H}"]).data, 2, "off")
+    pool = TOPool(
+        load_config(PLUGINS / "double_integrator.yaml", [f"system.horizon={H}"]).problem_spec, 2, "off"
+    )
     with pool, pytest.raises(PhaseInterrupted):
         pids = pool.worker_pids
         pool.solve_all(tasks, should_stop=lambda: time.perf_counter() - asked > 1.0)
@@ -187,7 +189,7 @@ def test_heartbeat_lines_while_a_solve_is_stuck(
 ) -> None:
     faults("stall")
     monkeypatch.setattr(progress, "HEARTBEAT_SECONDS", 0.5)
-    with TOPool(di.data, 1, progress="line") as pool:
+    with TOPool(di.problem_spec, 1, progress="line") as pool:
         pool.solve_all([OCPTask(np.array([3.0, 0.0, 0.0, 0.0]), H)], label="TO beat")
     lines = capsys.readouterr().err.splitlines()
     beats = [line for line in lines if line.startswith("TO beat: 0/1")]
@@ -338,7 +340,7 @@ def test_nan_cost_away_from_the_sample_point_is_named_once(sqrt_cost, capfd, sol
     config = REPO / "plugins/double_integrator.yaml"
     loaded = load_config(config, ["cost={name: sqrt_cost}", f"system.horizon={H}", f"to.solver={solver}"])
     tasks = [OCPTask(np.array([x, 0.0, 0.0, 0.0]), H) for x in (-12.0, -9.0, 2.0, 4.0)]
-    with TOPool(loaded.data, 2, progress="line") as pool:
+    with TOPool(loaded.problem_spec, 2, progress="line") as pool:
         results = pool.solve_all(tasks, value_gradients=False, label="TO nan")
     assert [r.status for r in results[:2]] == [NON_FINITE_STATUS] * 2
     err = capfd.readouterr().err
@@ -353,7 +355,7 @@ def test_nan_cost_away_from_the_sample_point_is_named_once(sqrt_cost, capfd, sol
 def test_solver_warnings_are_counted_not_flooded(sqrt_cost, capfd, verbose: bool) -> None:
     config = REPO / "plugins/double_integrator.yaml"
     loaded = load_config(config, ["cost={name: edge_cost}", f"system.horizon={H}", "to.solver=ipopt"])
-    with TOPool(loaded.data, 1, progress="line", verbose=verbose) as pool:
+    with TOPool(loaded.problem_spec, 1, progress="line", verbose=verbose) as pool:
         pool.solve_all([OCPTask(np.zeros(4), H)], value_gradients=False, label="TO edge")
     err = capfd.readouterr().err
     named = [line for line in err.splitlines() if "non-finite values in 1 solve" in line]
@@ -412,6 +414,6 @@ def test_grid_eval_counts_diverged_policy_warm_starts_as_failures(di) -> None:
         count = len(states)
         return np.full((count, H + 1, 4), 1e7), np.zeros((count, H, 2))
 
-    result = evaluate_grid(di, "hard", exploding, mesh=5.0, workers=1, progress="off")
+    result = evaluate_grid(di, GridSpec("hard", 5.0), exploding, workers=1, progress="off")
     assert result.summary["failures"] == result.points == result.summary["diverged_warm_starts"]
     assert set(result.statuses) == {DIVERGED_STATUS} and result.summary["timeouts"] == 0

@@ -4,25 +4,32 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.app import app, run_command
-from cacto_cli.commands.grid_eval import format_value
+from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands.options import parse_state
+from cacto_cli.commands.render import format_value
 from cacto_cli.progress import set_verbose
+from cacto_cli.run_dir import RunDir
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.evaluate import EvaluateOutcome
 
 
-def _evaluate(*args: Any, **kwargs: Any) -> EvaluateOutcome:
-    """:func:`cacto_cli.evaluation.evaluate.evaluate_run`, imported on use (it loads torch)."""
+def _evaluate(
+    run_dir: Path, checkpoint: str, x0: list[str], workers: int | None, out: Path | None
+) -> EvaluateOutcome:
+    """Open the run, parse ``--x0`` against its states and evaluate (torch loads only here)."""
     from cacto_cli.evaluation.evaluate import evaluate_run
 
-    return evaluate_run(*args, **kwargs)
+    run = RunDir.open(run_dir)
+    names = tuple(run.loaded.system.state_names) if x0 else ()
+    states = [parse_state(text, names) for text in x0] if x0 else None
+    return evaluate_run(run, checkpoint, states, workers, out)
 
 
 def evaluate_table(outcome: EvaluateOutcome) -> Table:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cacto_cli.app import app, run_command
+from cacto_cli.commands._app import app, run_command
 
 
 @app.command("export")

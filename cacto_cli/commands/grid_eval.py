@@ -2,35 +2,35 @@
 
 A CONFIG is evaluated with the naive warm start; a run directory with its actor's rollouts
 (``--warm-start policy|both``), over every checkpoint (``--all-checkpoints``, the learning curve), or
-together with other runs (``--compare``, the paper's Fig. 5). See :mod:`cacto_cli.evaluation.policy`.
+together with other runs (``--compare``, the paper's Fig. 5). See :mod:`cacto_cli.evaluation.run_eval`
+and :mod:`cacto_cli.evaluation.curves`.
 """
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.app import app, run_command
+from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands.options import parse_fix, parse_labels
+from cacto_cli.commands.render import failure_cell, format_value, summary_table
 from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
-from cacto_cli.evaluation.grid import (
-    WARM_STARTS,
-    GridResult,
-    evaluate_grid,
-    is_run_dir,
-    parse_fix,
-    write_grid_outputs,
-)
+from cacto_cli.evaluation.grid import GridSpec, check_warm_start
 from cacto_cli.progress import set_verbose
+from cacto_cli.run_dir import RunDir
 
 if TYPE_CHECKING:
-    from cacto_cli.evaluation.curves import CompareOutcome, CurvePoint
-    from cacto_cli.evaluation.policy import RunGridOutcome
+    from cacto_cli.evaluation.config_eval import ConfigGridOutcome
+    from cacto_cli.evaluation.curves import CompareOutcome, CurveOutcome
+    from cacto_cli.evaluation.run_eval import RunGridOutcome
+
+    GridEvalOutcome = ConfigGridOutcome | RunGridOutcome | CurveOutcome | CompareOutcome
 
 
 def grid_eval_from_config(
@@ -43,10 +43,11 @@ def grid_eval_from_config(
     overrides: list[str] | None = None,
     out_dir: str | Path | None = None,
     progress: str = "auto",
-) -> tuple[GridResult, dict[str, Path]]:
-    """Evaluate a region of a configuration with the naive warm start and write the outputs."""
-    if warm_start not in WARM_STARTS:
-        raise UserInputError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {warm_start!r}")
+) -> ConfigGridOutcome:
+    """``grid-eval CONFIG``: the naive warm start on a configuration's region."""
+    from cacto_cli.evaluation.config_eval import grid_eval_config
+
+    check_warm_start(warm_start)
     path = Path(config)
     if path.is_dir():
         raise UserInputError(
@@ -59,69 +60,34 @@ def grid_eval_from_config(
             f"{path} is a configuration, which supports only --warm-start naive"
         )
     loaded = load_config(path, overrides)
-    if workers is None:
-        workers = int(loaded.data["executor"]["workers"])
-    if workers < 1:
-        raise UserInputError(f"--workers: must be >= 1, got {workers}")
-    fixed = parse_fix(fix, loaded.system.state_names)
-    result = evaluate_grid(loaded, region, None, mesh, fixed, workers, "naive", progress)
-    target = Path(out_dir) if out_dir is not None else Path(f"grid_{path.stem}_{region}")
-    return result, write_grid_outputs(result, target)
+    grid = GridSpec(region, mesh, parse_fix(fix, loaded.system.state_names))
+    return grid_eval_config(loaded, grid, workers, out_dir, progress)
 
 
-def failure_cell(summary: dict[str, Any]) -> str:
-    """'3' or '3 (1 timeout, 2 diverged)': the failures of a grid summary and which were which."""
-    kinds = [
-        f"{summary[key]} {word}"
-        for key, word in (("timeouts", "timeout"), ("diverged_warm_starts", "diverged"))
-        if summary.get(key)
-    ]
-    failures = str(summary.get("failures"))
-    return f"{failures} ({', '.join(kinds)})" if kinds else failures
+def _compare_groups(targets: list[Path], labels: list[str] | None) -> dict[str, list[RunDir]]:
+    """Labelled runs by their label, the others by their k_s value (first-seen order)."""
+    from cacto_cli.evaluation.curves import default_group
 
-
-def summary_table(result: GridResult) -> Table:
-    """Rich table of a grid summary."""
-    s = result.summary
-    table = Table(title=f"{result.system} / {result.region} grid, {result.warm_start} warm start")
-    for column in ("points", "mean", "median", "q1", "q3", "min", "max", "failures", "solve time"):
-        table.add_column(column, justify="right")
-
-    def num(key: str) -> str:
-        return "n/a" if s[key] is None else f"{s[key]:.5g}"
-
-    time_s = s.get("mean_solve_time_s")
-    table.add_row(
-        str(s["points"]),
-        *(num(k) for k in ("mean", "median", "q1", "q3", "min", "max")),
-        failure_cell(s),
-        "n/a" if time_s is None else f"{time_s:.3f} s",
-    )
-    return table
-
-
-def _json_summary(result: GridResult, paths: dict[str, Path]) -> dict[str, Any]:
-    return {
-        "config": result.config_path,
-        "system": result.system,
-        "region": result.region,
-        "warm_start": result.warm_start,
-        "shape": [len(v) for v in result.axis_values],
-        "horizon": result.horizon,
-        "workers": result.workers,
-        "wall_time_s": result.wall_time,
-        "summary": result.summary,
-        "files": {k: str(v) for k, v in paths.items()},
-    }
-
-
-def format_value(value: Any) -> str:
-    """A table cell: 5 significant digits for floats, n/a for a missing value."""
-    if value is None:
-        return "n/a"
-    if isinstance(value, float):
-        return f"{value:.5g}"
-    return str(value)
+    pairs = parse_labels(labels)
+    labelled: dict[Path, str] = {}
+    for name, run in pairs:
+        previous = labelled.setdefault(run.resolve(), name)
+        if previous != name:
+            raise UserInputError(f"--label: {run} is given two labels ({previous!r} and {name!r})")
+    given: dict[Path, Path] = {}  # resolved path -> the path as given, in first-seen order
+    for run in [*targets, *(run for _name, run in pairs)]:
+        given.setdefault(run.resolve(), run)
+    if not given:
+        raise UserInputError("--compare: give the run directories to compare")
+    if len(given) < 2 and not pairs:
+        raise UserInputError(
+            "--compare needs at least two run directories (or --label NAME=RUN to name the groups)"
+        )
+    groups: dict[str, list[RunDir]] = {}
+    for key, path in given.items():
+        run = RunDir.open(path)
+        groups.setdefault(labelled.get(key) or default_group(run.settings.training), []).append(run)
+    return groups
 
 
 def grid_eval_targets(
@@ -138,15 +104,14 @@ def grid_eval_targets(
     overrides: list[str] | None = None,
     out_dir: Path | None = None,
     progress: str = "auto",
-) -> tuple[str, Any]:
-    """Dispatch ``grid-eval`` on its paths: ('config', (GridResult, files)), ('run', RunGridOutcome),
-    ('curve', (points, files)) or ('compare', CompareOutcome)."""
+) -> GridEvalOutcome:
+    """What ``grid-eval`` does with its paths and options: one of the four typed outcomes."""
     # torch (networks, rollouts) loads only here, not when the CLI or a spawned TO worker starts.
-    from cacto_cli.evaluation.curves import compare_runs, learning_curve_run, parse_labels
-    from cacto_cli.evaluation.policy import grid_eval_run, open_run
+    from cacto_cli.evaluation.curves import compare_runs, learning_curve_run
+    from cacto_cli.evaluation.run_eval import grid_eval_run
 
-    if warm_start is not None and warm_start not in WARM_STARTS:
-        raise UserInputError(f"--warm-start: must be one of {', '.join(WARM_STARTS)}, got {warm_start!r}")
+    if warm_start is not None:
+        check_warm_start(warm_start)
     if labels and not compare:
         raise UserInputError("--label names the groups of --compare; add --compare")
     if compare:
@@ -156,34 +121,35 @@ def grid_eval_targets(
             raise UserInputError("--compare compares policies; --warm-start naive has no learning curve")
         if overrides:
             raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
-        first = targets[0] if targets else next((run for _name, run in parse_labels(labels)), None)
-        fixed = parse_fix(fix, tuple(open_run(first).system.state_names)) if fix and first else {}
-        return "compare", compare_runs(targets, labels, region, mesh, fixed, workers, out_dir, progress)
+        groups = _compare_groups(targets, labels)
+        first = next(iter(groups.values()))[0]
+        fixed = parse_fix(fix, tuple(first.loaded.system.state_names)) if fix else {}
+        return compare_runs(groups, GridSpec(region, mesh, fixed), workers, out_dir, progress)
     if not targets:
         raise UserInputError("missing RUN_DIR or CONFIG")
     if len(targets) > 1:
         raise UserInputError(f"{len(targets)} paths given: several run directories need --compare")
     path = targets[0]
-    if not is_run_dir(path):
+    if not RunDir.is_run_dir(path):
         if checkpoint is not None or all_checkpoints:
             option = "--checkpoint" if checkpoint is not None else "--all-checkpoints"
             raise UserInputError(f"{option} needs a run directory; {path} is a configuration file")
-        return "config", grid_eval_from_config(
+        return grid_eval_from_config(
             path, region, warm_start or "naive", mesh, fix, workers, overrides, out_dir, progress
         )
     if overrides:
         raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
-    fixed = parse_fix(fix, tuple(open_run(path).system.state_names))
+    run = RunDir.open(path)
+    grid = GridSpec(region, mesh, parse_fix(fix, tuple(run.loaded.system.state_names)))
     if all_checkpoints:
         if checkpoint is not None:
             raise UserInputError("--all-checkpoints evaluates every checkpoint; drop --checkpoint")
         if warm_start == "naive":
             raise UserInputError("--all-checkpoints evaluates the policies; use --warm-start policy or both")
-        return "curve", learning_curve_run(path, region, mesh, fixed, workers, out_dir, progress)
-    outcome = grid_eval_run(
-        path, region, warm_start or "policy", checkpoint or "latest", mesh, fixed, workers, out_dir, progress
+        return learning_curve_run(run, grid, workers, out_dir, progress)
+    return grid_eval_run(
+        run, grid, warm_start or "policy", checkpoint or "latest", workers, out_dir, progress
     )
-    return "run", outcome
 
 
 def _run_tables(outcome: RunGridOutcome) -> list[Table]:
@@ -220,7 +186,7 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
     return tables
 
 
-def _curve_table(points: list[CurvePoint]) -> Table:
+def _curve_table(outcome: CurveOutcome) -> Table:
     table = Table(title="learning curve")
     for column in (
         "checkpoint",
@@ -233,7 +199,7 @@ def _curve_table(points: list[CurvePoint]) -> Table:
         "cached",
     ):
         table.add_column(column, justify="right")
-    for p in points:
+    for p in outcome.points:
         gain = p.improvement or {}
         table.add_row(
             p.checkpoint,
@@ -318,7 +284,7 @@ def grid_eval_command(
     runs per group (default groups: the runs' training.k_s).
     """
     set_verbose(verbose)
-    mode, result = run_command(
+    outcome = run_command(
         grid_eval_targets,
         list(targets or []),
         region,
@@ -333,35 +299,32 @@ def grid_eval_command(
         list(overrides or []),
         out,
     )
-    console = Console(width=max(120, Console().width))
-    if mode == "config":
-        grid, paths = result
-        if as_json:
-            typer.echo(json.dumps(_json_summary(grid, paths), indent=2))
-            return
-        console.print(summary_table(grid))
-        console.print(f"wrote {paths['csv']}, {paths['json']}, {paths['png']}", highlight=False)
-        return
-    if mode == "run":
-        record = result.record()
-        if as_json:
-            typer.echo(json.dumps(record, indent=2))
-            return
-        for table in _run_tables(result):
-            console.print(table)
-        console.print(f"wrote {len(result.files)} files to {result.out_dir}", highlight=False)
-        return
-    if mode == "curve":
-        points, paths = result
-        if as_json:
-            document = {"points": [p.row() for p in points], "files": {k: str(v) for k, v in paths.items()}}
-            typer.echo(json.dumps(document, indent=2))
-            return
-        console.print(_curve_table(points))
-        console.print(f"wrote {paths['csv']}, {paths['json']}, {paths['png']}", highlight=False)
-        return
     if as_json:
-        typer.echo(json.dumps(result.record(), indent=2))
+        typer.echo(json.dumps(outcome.record(), indent=2))
         return
-    console.print(_compare_table(result))
-    console.print(f"wrote {result.files['csv']}, {result.files['png']}", highlight=False)
+    console = Console(width=max(120, Console().width))
+    for table in _tables(outcome):
+        console.print(table)
+    console.print(_written(outcome), highlight=False)
+
+
+def _tables(outcome: GridEvalOutcome) -> list[Table]:
+    from cacto_cli.evaluation.config_eval import ConfigGridOutcome
+    from cacto_cli.evaluation.curves import CurveOutcome
+    from cacto_cli.evaluation.run_eval import RunGridOutcome
+
+    if isinstance(outcome, ConfigGridOutcome):
+        return [summary_table(outcome.result)]
+    if isinstance(outcome, RunGridOutcome):
+        return _run_tables(outcome)
+    if isinstance(outcome, CurveOutcome):
+        return [_curve_table(outcome)]
+    return [_compare_table(outcome)]
+
+
+def _written(outcome: GridEvalOutcome) -> str:
+    from cacto_cli.evaluation.run_eval import RunGridOutcome
+
+    if isinstance(outcome, RunGridOutcome):
+        return f"wrote {len(outcome.files)} files to {outcome.out_dir}"
+    return "wrote " + ", ".join(str(path) for path in outcome.files.values())

@@ -3,52 +3,16 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import typer
 
-from cacto_cli.app import app, err_console, run_command
-from cacto_cli.config import LoadedConfig, load_config
+from cacto_cli.commands._app import app, err_console, run_command
+from cacto_cli.commands.options import parse_state
+from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
-from cacto_cli.to.runner import OCPTask, TOPool
-
-
-def parse_state(text: str | Any, names: tuple[str, ...], option: str = "--x0") -> np.ndarray:
-    """'v1,v2,…' (or a sequence of numbers) -> a finite state vector of len(names)."""
-    parts = [p.strip() for p in text.split(",")] if isinstance(text, str) else list(text)
-    if isinstance(text, str) and parts == [""]:
-        parts = []
-    if len(parts) != len(names):
-        raise UserInputError(
-            f"{option}: expected {len(names)} comma-separated numbers ({', '.join(names)}), got {len(parts)}"
-        )
-    values = []
-    for name, part in zip(names, parts, strict=True):
-        try:
-            value = float(part)
-        except (TypeError, ValueError):
-            raise UserInputError(f"{option}: {name} = {part!r} is not a number") from None
-        if not math.isfinite(value):
-            raise UserInputError(f"{option}: {name} must be finite, got {part!r}")
-        values.append(value)
-    return np.array(values)
-
-
-def horizon_from_t0(loaded: LoadedConfig, t0: float, option: str = "--t0") -> int:
-    """H = T − t0/dt, for t0 on the dt grid in [0, (T−1)·dt]."""
-    system = loaded.system
-    last = (system.horizon - 1) * system.dt
-    if not math.isfinite(t0) or t0 < -1e-9 or t0 > last + 1e-9:
-        raise UserInputError(f"{option}: must lie in [0, {last:g}] seconds ((T-1)·dt), got {t0:g}")
-    steps = t0 / system.dt
-    if abs(steps - round(steps)) > 1e-6:
-        raise UserInputError(
-            f"{option}: {t0:g} s is not on the time grid (a multiple of dt = {system.dt:g} s)"
-        )
-    return system.horizon - round(steps)
+from cacto_cli.to.single import solve_one
 
 
 def solve_from_config(
@@ -65,37 +29,10 @@ def solve_from_config(
     loaded = load_config(config, overrides)
     system = loaded.system
     x_init = parse_state(x0, system.state_names)
-    horizon = horizon_from_t0(loaded, float(t0))
-    with TOPool(loaded.data, 1, progress="off") as pool:
-        (result,) = pool.solve_all([OCPTask(x_init, horizon)], value_gradients=True, label="solve")
-    v_x = result.value_gradient
-    out: dict[str, Any] = {
-        "config": str(config),
-        "system": system.name,
-        "cost": loaded.cost.name,
-        "solver": loaded.data["to"]["solver"],
-        "x0": x_init.tolist(),
-        "t0": float(t0),
-        "horizon": horizon,
-        "total_cost": result.total_cost if math.isfinite(result.total_cost) else None,
-        "success": result.success,
-        "status": result.status,
-        "iterations": result.iterations,
-        "solve_time_s": result.wall_time,
-        "build_time_s": result.build_time,
-        "value_gradient_0": None if v_x is None else v_x[0].tolist(),
-        "message": result.message,
-        "diagnosis": result.diagnosis,
-        "solver_output": result.solver_output,
-        "state_names": list(system.state_names),
-        "control_names": list(system.control_names),
-        "states": result.states.tolist(),
-        "controls": result.controls.tolist(),
-        "node_costs": [c if math.isfinite(c) else None for c in result.node_costs.tolist()],
-        "plot": None,
-    }
+    result, record = solve_one(loaded, x_init, float(t0))
+    out: dict[str, Any] = {"config": str(config), **record, "plot": None}
     if plot is not None:
-        from cacto_cli.evaluation.plots import plot_trajectory
+        from cacto_cli.evaluation.figures import plot_trajectory
 
         title = f"{system.name}: cost {result.total_cost:.4g} ({result.status})"
         try:

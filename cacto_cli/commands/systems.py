@@ -8,8 +8,8 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.app import app, run_command
-from cacto_cli.plugins import Registry, get_registry
+from cacto_cli.commands._app import app, run_command
+from cacto_cli.plugins import Registered, Registry, get_registry
 
 
 def list_plugins(registry: Registry | None = None) -> list[dict[str, str]]:
@@ -28,7 +28,7 @@ def list_plugins(registry: Registry | None = None) -> list[dict[str, str]]:
     return rows
 
 
-def _row(name: str, kind: str, dims: str, entry) -> dict[str, str]:
+def _row(name: str, kind: str, dims: str, entry: Registered) -> dict[str, str]:
     return {
         "name": name,
         "kind": kind,

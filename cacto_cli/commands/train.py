@@ -8,17 +8,12 @@ from typing import TYPE_CHECKING
 
 import typer
 
-from cacto_cli.app import app, run_command
-from cacto_cli.config import apply_overrides, build_problem_parts, dump_config, read_yaml, resolve_config
+from cacto_cli.commands._app import app, run_command
+from cacto_cli.config import apply_overrides, build_problem_parts, read_yaml, resolve_settings
 from cacto_cli.errors import UserInputError
-from cacto_cli.learning.run_dir import (
-    CONFIG_FILE,
-    RESUMABLE_KEYS,
-    create_run_dir,
-    default_run_dir,
-    read_run_config,
-)
 from cacto_cli.progress import set_verbose
+from cacto_cli.run_dir import RunDir
+from cacto_cli.settings import RESUMABLE_KEYS, resolve_workers
 
 if TYPE_CHECKING:
     from cacto_cli.learning.reporting import Reporter
@@ -54,22 +49,18 @@ def start_training(
             raise UserInputError(
                 "--resume takes the config, seed and directory of the run; drop CONFIG/--run-dir/--seed"
             )
-        stored = read_run_config(resume)
+        run = RunDir.open(resume)
         for text in overrides:
             key = text.split("=", 1)[0].strip()
             if key not in RESUME_OVERRIDABLE:
                 allowed = ", ".join(sorted(RESUME_OVERRIDABLE))
                 raise UserInputError(f"--set {key}: cannot change when resuming (allowed: {allowed})")
-        source = str(resume / CONFIG_FILE)
-        resolved = resolve_config(apply_overrides(stored, overrides), source)
-        loaded = build_problem_parts(resolved, source)
-        target = resume
-        seed_value = int(resolved["training"]["seed"])
+        settings = resolve_settings(apply_overrides(run.resolved, overrides), str(run.config_path))
         # Refused before the stored config is rewritten: cuda without a GPU, compile without a compiler.
-        compile_decision(resolved["training"]["compile"], select_device(resolved["training"]["device"]))
+        compile_decision(settings.training.compile, select_device(settings.training.device))
         if overrides:
             # Record the new value (these keys are left out of the hash a checkpoint must match).
-            dump_config(resolved, resume / CONFIG_FILE)
+            run.write_config(settings)
     else:
         if config is None:
             raise UserInputError(
@@ -84,17 +75,16 @@ def start_training(
             if not isinstance(data["training"], dict):
                 raise UserInputError(f"{source}: training: expected a mapping")
             data["training"]["seed"] = seed
-        resolved = resolve_config(data, source)
-        loaded = build_problem_parts(resolved, source)
-        seed_value = int(resolved["training"]["seed"])
-        target = run_dir or default_run_dir(config, seed_value)
+        settings = resolve_settings(data, source)
+        loaded = build_problem_parts(settings, source)  # a plugin option error before anything is written
+        target = run_dir or RunDir.default_path(config, settings.training.seed)
         # Refused before anything is written: cuda without a GPU, compile without a C++ compiler.
-        compile_decision(resolved["training"]["compile"], select_device(resolved["training"]["device"]))
-        create_run_dir(target, resolved)
-    n_workers = workers or int(loaded.data["executor"]["workers"])
-    reporter.line(f"run directory: {target}")
-    outcome = train(loaded, target, seed_value, n_workers, resume is not None, iterations, reporter)
-    return outcome
+        compile_decision(settings.training.compile, select_device(settings.training.device))
+        run = RunDir.create(target, settings, loaded)
+    n_workers = resolve_workers(run.settings.executor, workers)
+    reporter.line(f"run directory: {run.path}")
+    seed_value = run.settings.training.seed
+    return train(run.loaded, run.path, seed_value, n_workers, resume is not None, iterations, reporter)
 
 
 @app.command("train")

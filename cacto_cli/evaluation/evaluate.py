@@ -19,22 +19,18 @@ from typing import Any
 import numpy as np
 import torch
 
+from cacto_cli.config import LoadedConfig
+from cacto_cli.contracts import System
 from cacto_cli.errors import UserInputError
-from cacto_cli.evaluation.policy import (
-    PolicyCheckpoint,
-    PolicyWarmStart,
-    make_dir,
-    open_run,
-    outcome_of,
-    read_policy,
-    require_checkpoints,
-    resolve_workers,
-    rollout_costs,
-    single_threaded_torch,
-)
+from cacto_cli.evaluation.comparison import outcome_of
+from cacto_cli.evaluation.results import finite_or_none
+from cacto_cli.evaluation.warm_starts import PolicyWarmStart, rollout_costs, single_threaded_torch
+from cacto_cli.files import ensure_dir
+from cacto_cli.learning.checkpoint import PolicyCheckpoint
 from cacto_cli.learning.networks import value_and_state_gradient
-from cacto_cli.learning.run_dir import EVAL_DIR
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.run_dir import RunDir
+from cacto_cli.settings import resolve_workers
 from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.runner import OCPTask, TOPool
 
@@ -66,10 +62,10 @@ class EvaluateOutcome:
                 {
                     "index": i,
                     "x0": [float(v) for v in x0],
-                    "rollout_cost": _finite(self.rollout_costs[i]),
-                    "to_policy_cost": _finite(p.total_cost) if p.success else None,
+                    "rollout_cost": finite_or_none(self.rollout_costs[i]),
+                    "to_policy_cost": finite_or_none(p.total_cost) if p.success else None,
                     "to_policy_status": p.status,
-                    "to_naive_cost": _finite(n.total_cost) if n.success else None,
+                    "to_naive_cost": finite_or_none(n.total_cost) if n.success else None,
                     "to_naive_status": n.status,
                     "outcome": outcome_of(n.total_cost, n.success, p.total_cost, p.success),
                 }
@@ -96,15 +92,12 @@ class EvaluateOutcome:
         }
 
 
-def _finite(value: float) -> float | None:
-    return float(value) if math.isfinite(value) else None
-
-
-def _initial_states(x0: Sequence[str] | None, system: Any) -> np.ndarray:
-    from cacto_cli.commands.solve import parse_state  # the --x0 parser of `cacto solve`
-
-    if x0:
-        return np.stack([parse_state(text, tuple(system.state_names)) for text in x0])
+def _initial_states(x0: Sequence[np.ndarray] | None, system: System) -> np.ndarray:
+    if x0 is not None and len(x0):
+        states = np.asarray(np.stack([np.asarray(x, dtype=float).reshape(-1) for x in x0]))
+        if states.shape[1] != system.n:
+            raise UserInputError(f"initial states must have {system.n} components, got {states.shape[1]}")
+        return states
     if system.evaluation_states is None or len(system.evaluation_states) == 0:
         raise UserInputError(f"system {system.name!r} has no configured evaluation states; pass --x0")
     return np.asarray(system.evaluation_states, dtype=float).reshape(-1, system.n)
@@ -115,9 +108,9 @@ def _solve_pair(
 ) -> tuple[list[SolveResult], list[SolveResult]]:
     rollout_states, rollout_controls = warm(states)
     policy_tasks = [
-        OCPTask(x, horizon, rollout_states[i], rollout_controls[i], tag=i) for i, x in enumerate(states)
+        OCPTask(x, horizon, rollout_states[i], rollout_controls[i], point=i) for i, x in enumerate(states)
     ]
-    naive_tasks = [OCPTask(x, horizon, tag=i) for i, x in enumerate(states)]
+    naive_tasks = [OCPTask(x, horizon, point=i) for i, x in enumerate(states)]
     policy = pool.solve_all(policy_tasks, value_gradients=with_vx, label=f"{label} (policy)")
     naive = pool.solve_all(naive_tasks, value_gradients=with_vx, label=f"{label} (naive)")
     return policy, naive
@@ -139,7 +132,7 @@ def _u0(results: Sequence[SolveResult]) -> np.ndarray:
 
 def toy_figures(
     outcome: EvaluateOutcome,
-    loaded: Any,
+    loaded: LoadedConfig,
     pool: TOPool,
     warm: PolicyWarmStart,
     points: int = TOY_GRID_POINTS,
@@ -207,9 +200,9 @@ def toy_figures(
 
 
 def evaluate_run(
-    run_dir: str | Path,
+    run: RunDir,
     checkpoint: int | str | None = "latest",
-    x0: Sequence[str] | None = None,
+    x0: Sequence[np.ndarray] | None = None,
     workers: int | None = None,
     out_dir: str | Path | None = None,
     progress: str = "auto",
@@ -220,26 +213,33 @@ def evaluate_run(
     The default output folder is ``RUN_DIR/eval/<checkpoint>/evaluate/``.
     """
     from cacto_cli.evaluation.figures import plot_rollouts
-    from cacto_cli.export.core import select_checkpoint
 
     single_threaded_torch()
-    run = Path(run_dir)
-    loaded = open_run(run)
+    loaded = run.loaded
     system = loaded.system
     states = _initial_states(x0, system)
-    count = resolve_workers(loaded, workers)
-    require_checkpoints(run)
-    chosen = read_policy(select_checkpoint(run, checkpoint), loaded)
-    out = make_dir(Path(out_dir) if out_dir is not None else run / EVAL_DIR / chosen.name / "evaluate")
+    count = resolve_workers(loaded.settings.executor, workers)
+    run.require_checkpoints()
+    chosen = run.load_policy(run.select(checkpoint))
+    out = ensure_dir(Path(out_dir) if out_dir is not None else run.eval_dir / chosen.name / "evaluate")
     problem = OptimalControlProblem(system, loaded.cost)
     horizon = system.horizon
     warm = PolicyWarmStart(chosen.actor, problem, 0, horizon)
-    with TOPool(loaded.data, count, progress=progress) as pool:
+    with TOPool(loaded.problem_spec, count, progress=progress) as pool:
         policy, naive = _solve_pair(pool, states, warm, horizon, "evaluate", with_vx=False)
         assert warm.states is not None and warm.controls is not None
         rollout_states, costs = warm.states, rollout_costs(problem, warm.states, warm.controls)
         outcome = EvaluateOutcome(
-            run, chosen, system.name, tuple(system.state_names), states, horizon, costs, policy, naive, out
+            run.path,
+            chosen,
+            system.name,
+            tuple(system.state_names),
+            states,
+            horizon,
+            costs,
+            policy,
+            naive,
+            out,
         )
         if system.n == 1:
             outcome.files.update(toy_figures(outcome, loaded, pool, warm, toy_points))

@@ -1,6 +1,9 @@
-"""Figures of a run's evaluation: policy rollouts and TO solutions over the cost landscape, the
-per-point cost difference policy − naive, learning curves, the multi-run comparison (Fig. 5) and the
-1-D toy problem's V, V_x and policy plots. Files only (Agg backend).
+"""The figures of cacto: a TO trajectory, a region grid's cost heat map, policy rollouts and the TO
+solutions from them, the per-point difference policy − naive, learning curves, the multi-run
+comparison (the paper's Fig. 5) and the 1-D toy problem's V, V_x and policy plots. Files only.
+
+The cost plugin provides the background (``cost.landscape``) and the obstacles and goal
+(``cost.draw``) when it can; :mod:`cacto_cli.evaluation.plotting` has the shared pieces.
 """
 
 from __future__ import annotations
@@ -11,24 +14,103 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from cacto_cli.evaluation.plots import _pyplot, draw_landscape, end_effector_path
+from cacto_cli.evaluation.plotting import (
+    draw_landscape,
+    end_effector_path,
+    finish_heat_map,
+    heat_map,
+    pyplot,
+    save,
+    view_box,
+)
 
 if TYPE_CHECKING:
     from cacto_cli.config import LoadedConfig
     from cacto_cli.evaluation.curves import CurvePoint
-    from cacto_cli.evaluation.grid import GridResult
+    from cacto_cli.evaluation.results import GridResult
+
+
+def plot_trajectory(
+    loaded: LoadedConfig, states: np.ndarray, path: str | Path, title: str | None = None
+) -> Path:
+    """The end-effector path of one solution on the cost landscape with the obstacles; saves a PNG."""
+    plt = pyplot()
+    system, cost = loaded.system, loaded.cost
+    positions = end_effector_path(system, states)
+    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
+    if system.n == 1:
+        # A 1-D system: the landscape is a curve over x and the trajectory a path along it.
+        lo, hi = float(system.sampling_low[0]), float(system.sampling_high[0])
+        xs = np.linspace(min(lo, positions[:, 0].min()), max(hi, positions[:, 0].max()), 400)
+        if cost.landscape is not None:
+            ax.plot(xs, np.asarray(cost.landscape(xs, np.zeros_like(xs))), color="0.4", label="state cost")
+            on_curve = np.asarray(cost.landscape(positions[:, 0], np.zeros(len(positions))))
+        else:
+            on_curve = np.zeros(len(positions))
+        ax.plot(positions[:, 0], on_curve, ".-", color="tab:blue", markersize=3, label="trajectory")
+        ax.plot(positions[0, 0], on_curve[0], "o", color="tab:green", label="start")
+        ax.set_xlabel(system.state_names[0])
+        ax.set_ylabel("cost")
+        ax.legend(loc="best")
+    else:
+        base = (
+            float(system.sampling_low[0]),
+            float(system.sampling_high[0]),
+            float(system.sampling_low[1]),
+            float(system.sampling_high[1]),
+        )
+        xlim, ylim = view_box(positions, base)
+        draw_landscape(ax, cost, xlim, ylim)
+        if cost.draw is not None:
+            cost.draw(ax)
+        ax.plot(positions[:, 0], positions[:, 1], "-", color="tab:blue", linewidth=1.6, label="trajectory")
+        ax.plot(positions[0, 0], positions[0, 1], "o", color="tab:green", label="start")
+        ax.plot(positions[-1, 0], positions[-1, 1], "s", color="tab:red", label="end")
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_aspect("equal")
+        ax.set_xlabel("p_x")
+        ax.set_ylabel("p_y")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or f"{system.name}: TO solution")
+    return save(fig, path)
+
+
+def plot_grid(result: GridResult, path: str | Path) -> Path:
+    """Heat map of the per-point optimal cost over the region (failures marked); saves a PNG."""
+    plt = pyplot()
+    costs = np.where(result.successes, result.costs, np.nan)
+    fig, ax = plt.subplots(figsize=(8, 5.5), dpi=110)
+    title = (
+        f"{result.system} / {result.region}: {result.warm_start} warm start, "
+        f"mean {result.summary['mean']:.4g}"
+        if result.summary["mean"] is not None
+        else f"{result.system} / {result.region}: no point solved"
+    )
+    if len(result.axes) == 1:
+        values = result.axis_values[0]
+        ax.plot(values, costs, "o-", color="tab:blue", markersize=3)
+        failed = ~result.successes
+        if failed.any():
+            ax.plot(values[failed], np.zeros(failed.sum()), "x", color="tab:red", label="failed")
+            ax.legend()
+        ax.set_xlabel(result.axes[0])
+        ax.set_ylabel("optimal cost")
+    else:
+        extent = heat_map(fig, ax, costs, result, "optimal cost", cmap="viridis")
+        xs, ys = result.axis_values
+        failed = ~result.successes.reshape(len(xs), len(ys))
+        if failed.any():
+            fx, fy = np.meshgrid(xs, ys, indexing="ij")
+            ax.plot(fx[failed], fy[failed], "x", color="tab:red", markersize=6, label="failed")
+            ax.legend(loc="upper right", fontsize=8)
+        finish_heat_map(ax, extent, result)
+    ax.set_title(title, fontsize=10)
+    return save(fig, path)
+
 
 # (x0, rollout states, optimized states, rollout cost, optimized cost); optimized may be None.
 RolloutItem = tuple[np.ndarray, np.ndarray, np.ndarray | None, float, float]
-
-
-def _save(fig: Any, path: str | Path) -> Path:
-    plt = _pyplot()
-    fig.tight_layout()
-    target = Path(path)
-    fig.savefig(target)
-    plt.close(fig)
-    return target
 
 
 def _fmt(value: float) -> str:
@@ -59,7 +141,7 @@ def plot_rollouts(
     Planar systems: end-effector paths over the cost landscape with the obstacles and the goal. 1-D
     systems: the state against time. ``naive`` optionally adds the naive-warm-start solutions (dotted).
     """
-    plt = _pyplot()
+    plt = pyplot()
     system, cost = loaded.system, loaded.cost
     colours = plt.get_cmap("tab10")
     fig, ax = plt.subplots(figsize=(8, 6.5) if system.n > 1 else (8, 5), dpi=110)
@@ -122,7 +204,7 @@ def plot_rollouts(
         ax.set_ylabel("p_y")
         ax.legend(loc="upper left", fontsize=7, framealpha=0.85)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_difference(naive: GridResult, policy: GridResult, outcomes: Sequence[str], path: str | Path) -> Path:
@@ -130,7 +212,7 @@ def plot_difference(naive: GridResult, policy: GridResult, outcomes: Sequence[st
 
     Points whose ``outcomes`` entry is ``same`` (equal up to round-off) show as 0; failures are blank.
     """
-    plt = _pyplot()
+    plt = pyplot()
     ok = naive.successes & policy.successes & np.isfinite(naive.costs) & np.isfinite(policy.costs)
     same = np.array([o == "same" for o in outcomes], dtype=bool)
     diff = np.where(ok, np.where(same, 0.0, policy.costs - naive.costs), np.nan)
@@ -143,36 +225,18 @@ def plot_difference(naive: GridResult, policy: GridResult, outcomes: Sequence[st
         ax.set_xlabel(policy.axes[0])
         ax.set_ylabel("cost difference")
     else:
-        xs, ys = policy.axis_values
-        grid = diff.reshape(len(xs), len(ys)).T
-        finite = grid[np.isfinite(grid)]
+        finite = diff[np.isfinite(diff)]
         bound = float(np.max(np.abs(finite))) if finite.size and np.max(np.abs(finite)) > 0 else 1.0
-        mesh = policy.mesh
-        extent = (xs[0] - mesh / 2, xs[-1] + mesh / 2, ys[0] - mesh / 2, ys[-1] + mesh / 2)
-        image = ax.imshow(
-            np.ma.masked_invalid(grid),
-            origin="lower",
-            extent=extent,
-            cmap="coolwarm",
-            vmin=-bound,
-            vmax=bound,
-            interpolation="nearest",
-        )
-        fig.colorbar(image, ax=ax, label="policy − naive")
-        if tuple(policy.axes) == ("x", "y") and policy.cost is not None and policy.cost.draw is not None:
-            policy.cost.draw(ax)
-        ax.set_xlim(extent[0] - 1, extent[1] + 1)
-        ax.set_ylim(extent[2] - 1, extent[3] + 1)
-        ax.set_aspect("equal")
-        ax.set_xlabel(policy.axes[0])
-        ax.set_ylabel(policy.axes[1])
+        style = {"cmap": "coolwarm", "vmin": -bound, "vmax": bound}
+        extent = heat_map(fig, ax, diff, policy, "policy − naive", **style)
+        finish_heat_map(ax, extent, policy)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: str) -> Path:
     """Region mean cost against TO episodes; the naive warm start as the 0-episode point and a line."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     naive = [p for p in points if p.warm_start == "naive" and p.summary.get("mean") is not None]
     policy = sorted(
@@ -204,12 +268,12 @@ def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: s
     ax.set_ylabel("mean optimal cost over the region")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_compare(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str) -> Path:
     """The paper's Fig. 5: per group the median across runs, shaded between the quartiles."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     colours = plt.get_cmap("tab10")
     groups = list(dict.fromkeys(row["group"] for row in rows))
@@ -233,14 +297,14 @@ def plot_compare(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str
     ax.set_ylabel("mean optimal cost over the region (median across runs)")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_toy_value(
     xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
 ) -> Path:
     """1-D: the critic V(x, 0) against the TO cost-to-go from the naive and the policy warm start."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     ax.plot(xs, naive, "o", color="tab:orange", mfc="none", markersize=6, label="TO, naive warm start")
     ax.plot(xs, policy, ".", color="tab:green", markersize=4, label="TO, policy warm start")
@@ -249,14 +313,14 @@ def plot_toy_value(
     ax.set_ylabel("V")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_toy_gradient(
     xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
 ) -> Path:
     """1-D: the critic's ∂V/∂x at t = 0 against the DDP V_x(0) along the TO solutions."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     ax.axhline(0.0, color="0.7", linewidth=0.8)
     ax.plot(
@@ -268,7 +332,7 @@ def plot_toy_gradient(
     ax.set_ylabel("V_x")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_toy_policy(
@@ -280,7 +344,7 @@ def plot_toy_policy(
     title: str,
 ) -> Path:
     """1-D: the policy u = π(x, 0) with the first control of the TO solutions for reference."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     ax.axhline(0.0, color="0.7", linewidth=0.8)
     ax.plot(xs, naive_u0, "o", color="tab:orange", mfc="none", markersize=6, label="TO u_0, naive warm start")
@@ -290,4 +354,4 @@ def plot_toy_policy(
     ax.set_ylabel("u")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _save(fig, path)
+    return save(fig, path)

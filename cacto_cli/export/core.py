@@ -10,61 +10,33 @@ from typing import Any
 import numpy as np
 import torch
 
-from cacto_cli.config import load_resolved
-from cacto_cli.errors import CactoError, InternalFailure, UserInputError
+from cacto_cli.errors import CactoError, InternalFailure, InvalidArgument, UserInputError
 from cacto_cli.export import casadi_format, onnx_format
 from cacto_cli.export.base import ExportFormat, ExportRequest, RunInfo
 from cacto_cli.export.manifest import build_manifest, embedded_metadata, manifest_path, write_manifest
 from cacto_cli.export.torch_formats import PT2, TORCHSCRIPT
-from cacto_cli.learning.checkpoint import (
-    CHECKPOINT_DIR,
-    Checkpoint,
-    checkpoint_path,
-    latest_checkpoint,
-    list_checkpoints,
-    load_checkpoint,
-)
+from cacto_cli.files import ensure_dir
+from cacto_cli.learning.checkpoint import Checkpoint
 from cacto_cli.learning.networks import Actor, Critic
-from cacto_cli.learning.run_dir import CONFIG_FILE, read_run_config
 from cacto_cli.plugins import suggest
+from cacto_cli.run_dir import RunDir
 
-__all__ = ["FORMATS", "WHAT", "export_run", "select_checkpoint", "verification_states"]
+__all__ = ["FORMATS", "WHAT", "export_run", "verification_states"]
 
 FORMATS: dict[str, ExportFormat] = {
     f.name: f for f in (onnx_format.FORMAT, TORCHSCRIPT, PT2, casadi_format.FORMAT)
 }
 WHAT = {"actor": ("actor",), "critic": ("critic",), "both": ("actor", "critic")}
-EXPORT_DIR = "export"
 VERIFY_SAMPLES = 1000
 VERIFY_SEED = 0
 TRACE_BATCH = 8
 
 
-def _choice(value: str, table: dict[str, Any], option: str) -> str:
+def _choice(value: str, table: dict[str, Any], argument: str) -> str:
     if value not in table:
-        raise UserInputError(
-            f"{option}: unknown value {value!r}{suggest(value, table)}; choose one of {', '.join(table)}"
-        )
+        message = f"unknown value {value!r}{suggest(value, table)}; choose one of {', '.join(table)}"
+        raise InvalidArgument(argument, message)
     return value
-
-
-def select_checkpoint(run_dir: Path, checkpoint: int | str | None = "latest") -> Path:
-    """Path of checkpoint ``N`` (its number of updates) or of the latest one; absent → UserInputError."""
-    if checkpoint is None or checkpoint == "latest":
-        path = latest_checkpoint(run_dir)
-        if path is None:
-            raise UserInputError(
-                f"{run_dir / CHECKPOINT_DIR}: no checkpoint files; train first (cacto train)"
-            )
-        return path
-    text = str(checkpoint).strip()
-    if not text.isdigit():
-        raise UserInputError(f"--checkpoint: expected a number of updates or 'latest', got {checkpoint!r}")
-    path = checkpoint_path(run_dir, int(text))
-    if not path.is_file():
-        available = ", ".join(str(updates) for updates, _ in list_checkpoints(run_dir)) or "none"
-        raise UserInputError(f"{path}: no such checkpoint (available updates: {available})")
-    return path
 
 
 def verification_states(
@@ -81,11 +53,10 @@ def verification_states(
     return np.concatenate([x, t], axis=1).astype(np.float32)
 
 
-def _run_info(run_dir: Path, path: Path, checkpoint: Checkpoint) -> RunInfo:
-    source = str(run_dir / CONFIG_FILE)
-    system = load_resolved(read_run_config(run_dir), source).system
+def _run_info(run: RunDir, path: Path, checkpoint: Checkpoint) -> RunInfo:
+    system = run.loaded.system
     meta = checkpoint.metadata
-    info = RunInfo(
+    return RunInfo(
         system=str(meta.get("system", system.name)),
         cost=str(meta.get("cost", "")),
         state_names=tuple(meta.get("state_names", system.state_names)),
@@ -98,12 +69,6 @@ def _run_info(run_dir: Path, path: Path, checkpoint: Checkpoint) -> RunInfo:
         sampling_low=tuple(float(v) for v in system.sampling_low),
         sampling_high=tuple(float(v) for v in system.sampling_high),
     )
-    n, m = len(info.state_names), len(info.control_names)
-    if checkpoint.critic.n_state != n or checkpoint.actor.n_state != n or checkpoint.actor.n_control != m:
-        raise UserInputError(
-            f"{path}: networks do not match the run's system (n={n}, m={m}); is it from this run directory?"
-        )
-    return info
 
 
 def _write_file(fmt: ExportFormat, request: ExportRequest) -> dict[str, Any]:
@@ -170,7 +135,7 @@ def _export_network(
 
 
 def export_run(
-    run_dir: str | os.PathLike[str],
+    run_dir: RunDir | str | os.PathLike[str],
     checkpoint: int | str | None = "latest",
     fmt: str = "onnx",
     what: str = "both",
@@ -183,19 +148,13 @@ def export_run(
     ``actor<suffix>`` / ``critic<suffix>`` with a manifest ``<file>.json`` each. ``report`` gets one
     line per exported network with the deviation measured against the PyTorch network.
     """
-    format_spec = FORMATS[_choice(str(fmt), FORMATS, "--format")]
-    networks = WHAT[_choice(str(what), WHAT, "--what")]
-    run = Path(run_dir)
-    if not run.is_dir():
-        raise UserInputError(f"{run}: no such run directory")
-    path = select_checkpoint(run, checkpoint)
-    loaded = load_checkpoint(path)
+    format_spec = FORMATS[_choice(str(fmt), FORMATS, "format")]
+    networks = WHAT[_choice(str(what), WHAT, "what")]
+    run = run_dir if isinstance(run_dir, RunDir) else RunDir.open(run_dir)
+    path = run.select(checkpoint)
+    loaded = run.load_checkpoint(path)
     info = _run_info(run, path, loaded)
-    target = Path(out) if out is not None else run / EXPORT_DIR / path.stem
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserInputError(f"{target}: cannot create the output directory ({exc.strerror or exc})") from exc
+    target = ensure_dir(Path(out) if out is not None else run.export_dir / path.stem)
     states = verification_states(
         np.asarray(info.sampling_low), np.asarray(info.sampling_high), info.horizon_time
     )

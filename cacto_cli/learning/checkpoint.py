@@ -5,6 +5,8 @@ Architecture specs are JSON attributes, so a checkpoint rebuilds its networks wi
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import re
 from dataclasses import dataclass, field
@@ -29,10 +31,12 @@ from cacto_cli.storage import (
 
 __all__ = [
     "Checkpoint",
+    "PolicyCheckpoint",
     "checkpoint_path",
     "latest_checkpoint",
     "list_checkpoints",
     "load_checkpoint",
+    "network_digest",
     "save_checkpoint",
 ]
 
@@ -156,3 +160,62 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             config_hash=str(handle.attrs["config_hash"]),
             metadata=metadata,
         )
+
+
+def network_digest(network: Actor | Critic) -> str:
+    """Short SHA-256 of a network's spec and weights: what a cached result of its policy depends on."""
+    digest = hashlib.sha256(json.dumps(network.spec(), sort_keys=True).encode())
+    for name, tensor in sorted(network.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
+
+
+@dataclass
+class PolicyCheckpoint:
+    """The networks (in eval mode) and counters of one checkpoint, with the actor's digest."""
+
+    path: Path
+    actor: Actor
+    critic: Critic
+    counters: dict[str, int]
+    digest: str
+
+    @classmethod
+    def of(cls, checkpoint: Checkpoint) -> PolicyCheckpoint:
+        """The policy part of a loaded checkpoint."""
+        checkpoint.actor.eval()
+        checkpoint.critic.eval()
+        return cls(
+            checkpoint.path,
+            checkpoint.actor,
+            checkpoint.critic,
+            dict(checkpoint.counters),
+            network_digest(checkpoint.actor),
+        )
+
+    @property
+    def name(self) -> str:
+        """The file stem, e.g. ``0000040``."""
+        return self.path.stem
+
+    @property
+    def updates(self) -> int:
+        """Number of updates when it was written."""
+        return int(self.counters.get("updates", int(self.path.stem)))
+
+    @property
+    def to_episodes(self) -> int:
+        """Number of TO episodes used for training so far."""
+        return int(self.counters.get("to_episodes", 0))
+
+    def info(self) -> dict[str, Any]:
+        """JSON description."""
+        return {
+            "file": str(self.path),
+            "name": self.name,
+            "updates": self.updates,
+            "to_episodes": self.to_episodes,
+            "iteration": int(self.counters.get("iteration", 0)),
+            "actor_digest": self.digest,
+        }

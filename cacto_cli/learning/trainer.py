@@ -370,7 +370,7 @@ class Trainer:
             warm = policy_rollout(self.actor, self.problem, x_init, t0_steps, horizons)
         rollout_time = time.perf_counter() - started
         tasks = [
-            OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, tag=int(t0))
+            OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, t0_step=int(t0))
             for x, h, t0, (ws, wc) in zip(x_init, horizons, t0_steps, warm, strict=True)
         ]
         solve_started = time.perf_counter()
@@ -401,7 +401,7 @@ class Trainer:
                     result.node_costs[:-1],
                     float(result.node_costs[-1]),
                     result.value_gradient,
-                    task.tag,
+                    task.t0_step,
                     system.dt,
                     self.settings["td_steps"],
                     monte_carlo=self.settings["monte_carlo"],
@@ -551,7 +551,7 @@ def train(
     iterations = 0
     last_checkpoint: Path | None = None
     try:
-        with TOPool(trainer.config, workers) as pool:
+        with TOPool(loaded.problem_spec, workers) as pool:
             while not trainer.finished() and (max_iterations is None or iterations < max_iterations):
                 if trainer.stop_signal is not None:
                     raise StopRequested

@@ -29,17 +29,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cacto_cli.config import SCHEMA
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import UserInputError, WarmStartError
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
+from cacto_cli.settings import TOSettings, to_settings
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 
 # IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
 IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 FATROP_STATUS = {0: "Solve_Succeeded", 2: "Solved_To_Acceptable_Level"}
-
-# The defaults of the configuration's ``to:`` section, for callers that pass only some options.
-TO_DEFAULTS: dict[str, Any] = {key: spec.default for key, spec in SCHEMA["to"].items()}
 
 
 @dataclass
@@ -60,7 +57,7 @@ class SolveResult:
     message: str = ""
     value_gradient: np.ndarray | None = field(default=None)
     value_gradient_time: float = 0.0  # seconds of the DDP backward pass, when it ran
-    tag: int | None = None
+    point: int | None = None  # the task's point id (OCPTask.point), set by the TO pool
     build_time: float = 0.0  # seconds spent building this horizon's solver (0 when it was cached)
     # Set by the TO pool: the task's warm start was rejected as diverged (and replaced or failed),
     # the result is a solve from the naive warm start after the first attempt failed (whose status
@@ -84,27 +81,18 @@ class _Solver:
     build_time: float
 
 
-def _options(to_options: Mapping[str, Any] | None) -> dict[str, Any]:
-    options = dict(TO_DEFAULTS)
-    options.update(to_options or {})
-    if options["solver"] not in ("ipopt", "fatrop"):
-        raise UserInputError(f"to.solver: must be ipopt or fatrop, got {options['solver']!r}")
-    if options["control_bounds"] not in ("penalty", "hard"):
-        raise UserInputError(f"to.control_bounds: must be penalty or hard, got {options['control_bounds']!r}")
-    if options["linear_solver"] != "mumps":
-        raise UserInputError(
-            f"to.linear_solver: only mumps is available (no HSL), got {options['linear_solver']!r}"
-        )
-    return options
-
-
 class TrajectoryOptimizer:
-    """Solves the OCP from any initial state for any horizon, with one cached solver per horizon."""
+    """Solves the OCP from any initial state for any horizon, with one cached solver per horizon.
 
-    def __init__(self, problem: OptimalControlProblem, to_options: Mapping[str, Any] | None = None) -> None:
+    ``to_options``: the ``to:`` settings, or a partial mapping of them (checked like a config).
+    """
+
+    def __init__(
+        self, problem: OptimalControlProblem, to_options: TOSettings | Mapping[str, Any] | None = None
+    ) -> None:
         self.problem = problem
-        self.options = _options(to_options)
-        self.solvers: SolverCache[_Solver] = SolverCache(int(self.options["solver_cache_mb"]) * 2**20)
+        self.options = to_settings(to_options)
+        self.solvers: SolverCache[_Solver] = SolverCache(self.options.solver_cache_mb * 2**20)
 
     @property
     def cached_horizons(self) -> list[int]:
@@ -114,7 +102,7 @@ class TrajectoryOptimizer:
     def _key(self, horizon: int, warm_multipliers: bool) -> tuple[int, bool]:
         # IPOPT reads initial multipliers only with ``warm_start_init_point``, which otherwise makes
         # the start worse (zero duals instead of least-squares ones), hence a separate solver for it.
-        return horizon, warm_multipliers and self.options["solver"] == "ipopt"
+        return horizon, warm_multipliers and self.options.solver == "ipopt"
 
     def solver_for(self, horizon: int, warm_multipliers: bool = False) -> _Solver:
         """The solver for horizon H, built on first use (and cached within ``to.solver_cache_mb``)."""
@@ -146,13 +134,13 @@ class TrajectoryOptimizer:
         objective = ca.sum2(problem.mapped("running_cost", h)(xs, us)) + problem.terminal_cost(x_last)
         nlp = {"x": ca.vertcat(ca.vec(stages), x_last), "p": x_init, "f": objective, "g": g}
         settings: dict[str, Any] = {"print_time": False, "expand": True}
-        if opts["solver"] == "ipopt":
+        if opts.solver == "ipopt":
             settings["ipopt"] = {
                 "sb": "yes",
-                "print_level": int(opts["print_level"]),
-                "tol": float(opts["tol"]),
-                "acceptable_tol": float(opts["acceptable_tol"]),
-                "max_iter": int(opts["max_iter"]),
+                "print_level": opts.print_level,
+                "tol": opts.tol,
+                "acceptable_tol": opts.acceptable_tol,
+                "max_iter": opts.max_iter,
                 "linear_solver": "mumps",
             }
             if warm_multipliers:
@@ -163,16 +151,16 @@ class TrajectoryOptimizer:
             # fatrop in the CasADi wheel names IPOPT's acceptable_tol "tol_acceptable"; it has no
             # option to read initial multipliers.
             settings["fatrop"] = {
-                "print_level": int(opts["print_level"]),
-                "tol": float(opts["tol"]),
-                "tol_acceptable": float(opts["acceptable_tol"]),
-                "max_iter": int(opts["max_iter"]),
+                "print_level": opts.print_level,
+                "tol": opts.tol,
+                "tol_acceptable": opts.acceptable_tol,
+                "max_iter": opts.max_iter,
             }
-        function = ca.nlpsol(f"to_h{h}", opts["solver"], nlp, settings)
+        function = ca.nlpsol(f"to_h{h}", opts.solver, nlp, settings)
         size = (n + m) * h + n
         lbx = np.full(size, -np.inf)
         ubx = np.full(size, np.inf)
-        if opts["control_bounds"] == "hard":
+        if opts.control_bounds == "hard":
             u_max = np.asarray(problem.system.control_max, dtype=float)
             stage_view = lbx[: (n + m) * h].reshape(h, n + m)
             stage_view[:, n:] = -u_max
@@ -186,18 +174,18 @@ class TrajectoryOptimizer:
         states = naive_states if states is None else np.asarray(states, dtype=float)
         controls = naive_controls if controls is None else np.asarray(controls, dtype=float)
         if states.shape != (horizon + 1, n):
-            raise UserInputError(
+            raise WarmStartError(
                 f"warm-start states must have shape ({horizon + 1}, {n}), got {states.shape}"
             )
         if controls.shape != (horizon, m):
-            raise UserInputError(
+            raise WarmStartError(
                 f"warm-start controls must have shape ({horizon}, {m}), got {controls.shape}"
             )
         for label, array in (("states", states), ("controls", controls)):
             bad = ~np.isfinite(array)
             if bad.any():
                 node = int(np.argwhere(bad)[0][0])
-                raise UserInputError(
+                raise WarmStartError(
                     f"warm-start {label} are not finite (NaN or inf, first at node {node}); "
                     "refusing to start TO from them"
                 )
@@ -221,7 +209,7 @@ class TrajectoryOptimizer:
         Missing warm-start pieces are naive (states x_init, controls 0). ``warm_multipliers`` is an
         (H+1, n) array of constraint multipliers in this module's convention (e.g. a previous
         result's ``multipliers``); IPOPT starts from them, fatrop (no such option) ignores them. Bad
-        shapes or non-finite values raise UserInputError before solving.
+        shapes or non-finite values of the warm start raise WarmStartError before solving.
         """
         n = self.problem.n
         x_init = np.asarray(x_init, dtype=float).reshape(-1)
@@ -237,11 +225,11 @@ class TrajectoryOptimizer:
         if warm_multipliers is not None:
             lam_g0 = np.asarray(warm_multipliers, dtype=float)
             if lam_g0.shape != (horizon + 1, n):
-                raise UserInputError(
+                raise WarmStartError(
                     f"warm-start multipliers must have shape ({horizon + 1}, {n}), got {lam_g0.shape}"
                 )
             if not np.all(np.isfinite(lam_g0)):
-                raise UserInputError("warm-start multipliers are not finite (NaN or inf)")
+                raise WarmStartError("warm-start multipliers are not finite (NaN or inf)")
             lam_g0 = lam_g0.reshape(-1)
         key = self._key(horizon, lam_g0 is not None)
         solver = self.solvers.get(key)
@@ -250,7 +238,7 @@ class TrajectoryOptimizer:
             # Charged after its first solve, which allocates the solver's workspace.
             before = resident_bytes()
             solver = self._build(*key)
-        lam = lam_g0 if lam_g0 is not None and self.options["solver"] == "ipopt" else solver.zeros_g
+        lam = lam_g0 if lam_g0 is not None and self.options.solver == "ipopt" else solver.zeros_g
         start = time.perf_counter()
         try:
             # Positional inputs (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0): no dict per call.
@@ -274,7 +262,7 @@ class TrajectoryOptimizer:
 
     def _status(self, stats: Mapping[str, Any]) -> tuple[str, bool]:
         raw = stats.get("return_status", "unknown")
-        if self.options["solver"] == "ipopt":
+        if self.options.solver == "ipopt":
             return str(raw), str(raw) in IPOPT_SUCCESS
         # fatrop's return flag: 0 converged, 1 iteration limit or failed line search, 2 stopped after
         # acceptable_iter iterations below tol_acceptable (IPOPT's Solved_To_Acceptable_Level).
@@ -286,7 +274,7 @@ class TrajectoryOptimizer:
         return f"fatrop_return_flag_{flag}", False
 
     def _hit_max_iter(self, stats: Mapping[str, Any]) -> bool:
-        return int(stats.get("iter_count", 0)) >= int(self.options["max_iter"])
+        return int(stats.get("iter_count", 0)) >= self.options.max_iter
 
     def _result(
         self, x_init: np.ndarray, horizon: int, out: tuple, stats: Mapping[str, Any], wall: float
@@ -344,7 +332,7 @@ class TrajectoryOptimizer:
 
 def solve_ocp(
     problem: OptimalControlProblem,
-    to_options: Mapping[str, Any] | None,
+    to_options: TOSettings | Mapping[str, Any] | None,
     x_init: Any,
     horizon: int,
     warm_states: Any = None,

@@ -13,9 +13,9 @@ and keeps the clock:
 - ``should_stop`` is polled a few times a second, so Ctrl-C and SIGTERM end a phase within a second
   whatever the solvers are doing (the workers are killed, :class:`PhaseInterrupted` is raised).
 
-Each worker rebuilds the problem once from the resolved configuration (plain data, so nothing but
-YAML-level types crosses the process boundary at start-up) and keeps its own
-:class:`TrajectoryOptimizer` with its byte-budgeted solver cache for the life of the pool. Workers
+Each worker gets a :class:`~cacto_cli.settings.ProblemSpec` (the system and cost plugins with their
+options, and the TO settings: plain data), builds those two plugins and nothing else, and keeps its
+own :class:`TrajectoryOptimizer` with its byte-budgeted solver cache for the life of the pool. Workers
 die with the parent (``PR_SET_PDEATHSIG`` on Linux; elsewhere when their pipe closes). The 'spawn'
 start method keeps them clean of the parent's threads (torch, BLAS), which 'fork' would copy in an
 undefined state.
@@ -41,11 +41,12 @@ from typing import Any
 
 import numpy as np
 
-from cacto_cli.config import load_resolved
-from cacto_cli.errors import CactoError, InternalFailure, UserInputError
-from cacto_cli.plugins import get_registry
+from cacto_cli.building import build_cost, build_system
+from cacto_cli.errors import CactoError, InternalFailure, UserInputError, WarmStartError
+from cacto_cli.plugins import plugin_index
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
 from cacto_cli.progress import PhaseProgress, format_rate, is_verbose, log_line
+from cacto_cli.settings import ProblemSpec, check_workers
 from cacto_cli.to.diagnostics import NativeOutputCapture, non_finite_location, reported_non_finite
 from cacto_cli.to.engine import SolveResult, TrajectoryOptimizer
 from cacto_cli.to.value_gradient import value_gradient
@@ -63,13 +64,19 @@ _POLL_SECONDS = 0.25
 
 @dataclass
 class OCPTask:
-    """One problem: initial state, horizon, optional warm start; ``tag`` is caller metadata (e.g. t0 step)."""
+    """One problem: initial state, horizon, optional warm start.
+
+    ``t0_step`` is the step of the horizon the problem starts at (its time is ``t0_step``·dt; the
+    solve itself does not depend on it, the records of training do), ``point`` an id the caller gives
+    (e.g. a grid point's index) that comes back on the result.
+    """
 
     x_init: np.ndarray
     horizon: int
     warm_states: np.ndarray | None = None
     warm_controls: np.ndarray | None = None
-    tag: int = 0
+    t0_step: int = 0
+    point: int | None = None
 
     @property
     def has_warm_start(self) -> bool:
@@ -78,7 +85,7 @@ class OCPTask:
 
     def naive(self) -> OCPTask:
         """The same problem with the naive warm start."""
-        return OCPTask(self.x_init, self.horizon, tag=self.tag)
+        return OCPTask(self.x_init, self.horizon, t0_step=self.t0_step, point=self.point)
 
 
 class PhaseInterrupted(Exception):
@@ -126,25 +133,27 @@ def _failed_result(task: OCPTask, n: int, m: int, status: str, message: str) -> 
         iterations=0,
         wall_time=0.0,
         message=message,
-        tag=task.tag,
+        point=task.point,
     )
 
 
 class _Worker:
     """What one process keeps between tasks: the problem and its optimizer with cached solvers."""
 
-    def __init__(self, resolved: dict[str, Any]) -> None:
-        loaded = load_resolved(resolved)
-        self.problem = OptimalControlProblem(loaded.system, loaded.cost)
-        to = loaded.data["to"]
+    def __init__(self, spec: ProblemSpec, source: str = "<resolved config>") -> None:
+        # Only the two plugins of the problem are built (the parent has checked every plugin).
+        plugins = plugin_index()
+        system = build_system(spec.system, plugins, source)
+        cost = build_cost(spec.cost, system, plugins, source)
+        self.problem = OptimalControlProblem(system, cost)
+        to = spec.to
         self.optimizer = TrajectoryOptimizer(self.problem, to)
-        self.warm_start_limit = float(to["warm_start_limit"])
+        self.warm_start_limit = to.warm_start_limit
         # With print_level > 0 the user asked for the solver's own output: leave it alone.
-        self.capture = NativeOutputCapture() if int(to["print_level"]) == 0 else None
-        registry = get_registry()
+        self.capture = NativeOutputCapture() if to.print_level == 0 else None
         self.owners = {
-            "system": f"system {loaded.system.name!r} ({registry.systems[loaded.system.name].module})",
-            "cost": f"cost {loaded.cost.name!r} ({registry.costs[loaded.cost.name].module})",
+            "system": f"system {system.name!r} ({plugins.systems[spec.system.name].module})",
+            "cost": f"cost {cost.name!r} ({plugins.costs[spec.cost.name].module})",
         }
 
     def run(self, task: OCPTask, with_value_gradient: bool) -> SolveResult:
@@ -181,11 +190,11 @@ class _Worker:
                     started = time.perf_counter()
                     result.value_gradient = value_gradient(problem, result.states, result.controls)
                     result.value_gradient_time = time.perf_counter() - started
-            except UserInputError as exc:  # a malformed warm start fails this task only
+            except WarmStartError as exc:  # a malformed warm start fails this task only
                 result = _failed_result(task, problem.n, problem.m, "Invalid_Warm_Start", str(exc))
         if self.capture is not None:
             result.solver_output = self.capture.text
-        result.tag = task.tag
+        result.point = task.point
         if not result.success or "NaN" in result.solver_output or "Inf" in result.solver_output:
             result.diagnosis = self._diagnose(result)
         return result
@@ -225,7 +234,7 @@ def _keep_freed_memory() -> None:
     libc.mallopt(m_trim_threshold, 256 * 1024 * 1024)
 
 
-def _worker_main(conn: Connection, resolved: dict[str, Any], parent_pid: int) -> None:
+def _worker_main(conn: Connection, spec: ProblemSpec, parent_pid: int) -> None:
     """A worker process: build, say ready, then solve (index, task, with_vx) messages until None."""
     # Ctrl-C reaches the whole process group; the parent decides how to stop, so a worker must not
     # die of it mid-task.
@@ -233,7 +242,7 @@ def _worker_main(conn: Connection, resolved: dict[str, Any], parent_pid: int) ->
     _die_with_parent(parent_pid)
     _keep_freed_memory()
     try:
-        worker = _Worker(resolved)
+        worker = _Worker(spec)
     except CactoError as exc:
         conn.send(("error", exc.exit_code, str(exc)))
         return
@@ -293,10 +302,10 @@ class _Job:
 class _Process:
     """One worker process and the jobs it holds (the head is being solved since ``head_started``)."""
 
-    def __init__(self, context: Any, resolved: dict[str, Any]) -> None:
+    def __init__(self, context: Any, spec: ProblemSpec) -> None:
         self.conn, child = context.Pipe()
         self.process = context.Process(
-            target=_worker_main, args=(child, resolved, os.getpid()), daemon=True, name="cacto-to-worker"
+            target=_worker_main, args=(child, spec, os.getpid()), daemon=True, name="cacto-to-worker"
         )
         with _worker_environment():
             self.process.start()
@@ -334,19 +343,16 @@ class TOPool:
 
     def __init__(
         self,
-        resolved_config: dict[str, Any],
+        spec: ProblemSpec,
         workers: int,
         progress: str = "auto",
         verbose: bool | None = None,
     ) -> None:
-        if workers < 1:
-            raise UserInputError(f"workers: must be >= 1, got {workers}")
-        self.resolved = resolved_config
-        self.workers = int(workers)
+        self.spec = spec
+        self.workers = check_workers(workers)
         self.progress = progress
         self.verbose = is_verbose() if verbose is None else verbose
-        to = resolved_config["to"]
-        self.max_seconds = float(to["max_seconds"])
+        self.max_seconds = spec.to.max_seconds
         self.last_phase = PhaseStats()
         self.n = self.m = 0  # the problem's dimensions, as the first worker reports them
         self._context = multiprocessing.get_context("spawn")
@@ -366,7 +372,7 @@ class TOPool:
         """Start the workers and wait until each has built its problem (errors surface here)."""
         if self._processes:
             return
-        self._processes = [_Process(self._context, self.resolved) for _ in range(self.workers)]
+        self._processes = [_Process(self._context, self.spec) for _ in range(self.workers)]
         try:
             while not all(p.ready for p in self._processes):
                 self._wait_and_read(deque(), None, None)
@@ -519,7 +525,7 @@ class TOPool:
             pending.appendleft(job)
         old.jobs.clear()
         old.kill()
-        self._processes[position] = _Process(self._context, self.resolved)
+        self._processes[position] = _Process(self._context, self.spec)
 
     def _time_out(
         self,

@@ -1,0 +1,126 @@
+"""The files of an evaluation: CSV and JSON tables next to their figures."""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from cacto_cli.evaluation.comparison import point_outcomes
+from cacto_cli.evaluation.results import GridResult, PolicyGrid, grid_record
+from cacto_cli.files import ensure_dir
+
+if TYPE_CHECKING:
+    from cacto_cli.evaluation.curves import CurvePoint
+
+COMPARE_COLUMNS = ("group", "to_episodes", "median", "q1", "q3", "runs")
+
+
+def csv_value(value: Any) -> Any:
+    """A CSV cell: '' for None, 0/1 for booleans, the exact repr of a float."""
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, float):
+        return repr(value)
+    return value
+
+
+def write_grid_outputs(result: GridResult, out_dir: str | Path, stem: str = "grid") -> dict[str, Path]:
+    """Write ``{stem}.csv``, ``{stem}.json`` and the ``{stem}.png`` heat map; returns their paths."""
+    from cacto_cli.evaluation.figures import plot_grid
+
+    out = ensure_dir(out_dir)
+    paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json", "png": out / f"{stem}.png"}
+    with paths["csv"].open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["index", *result.state_names, "cost", "success", "status", "iterations", "time_s"])
+        for i in range(result.points):
+            writer.writerow(
+                [
+                    i,
+                    *(repr(float(v)) for v in result.initial_states[i]),
+                    repr(float(result.costs[i])),
+                    int(result.successes[i]),
+                    result.statuses[i],
+                    int(result.iterations[i]),
+                    f"{result.times[i]:.6f}",
+                ]
+            )
+    paths["json"].write_text(json.dumps(grid_record(result), indent=2))
+    plot_grid(result, paths["png"])
+    return paths
+
+
+def write_comparison_csv(path: Path, naive: GridResult, policy: PolicyGrid) -> Path:
+    """Per point: state, naive and policy costs, their difference, the outcome and the rollout cost."""
+    outcomes = point_outcomes(naive, policy.result)
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(
+            [
+                "index",
+                *naive.state_names,
+                "naive_cost",
+                "naive_success",
+                "policy_cost",
+                "policy_success",
+                "difference",
+                "outcome",
+                "improved",
+                "rollout_cost",
+            ]
+        )
+        for i in range(naive.points):
+            diff = policy.result.costs[i] - naive.costs[i]
+            writer.writerow(
+                [
+                    i,
+                    *(repr(float(v)) for v in naive.initial_states[i]),
+                    repr(float(naive.costs[i])),
+                    int(naive.successes[i]),
+                    repr(float(policy.result.costs[i])),
+                    int(policy.result.successes[i]),
+                    repr(float(diff)),
+                    outcomes[i],
+                    int(outcomes[i] == "improved"),
+                    repr(float(policy.rollout_costs[i])),
+                ]
+            )
+    return path
+
+
+def write_learning_curve(
+    points: Sequence[CurvePoint], out_dir: Path, stem: str, title: str
+) -> dict[str, Path]:
+    """``{stem}.csv``, ``{stem}.json`` and the ``{stem}.png`` figure of a learning curve."""
+    from cacto_cli.evaluation.figures import plot_learning_curve
+
+    ensure_dir(out_dir)
+    paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json", "png": out_dir / f"{stem}.png"}
+    rows = [p.row() for p in points]
+    with paths["csv"].open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: csv_value(v) for k, v in row.items()})
+    paths["json"].write_text(json.dumps({"title": title, "points": rows}, indent=2))
+    plot_learning_curve(points, paths["png"], title)
+    return paths
+
+
+def write_compare(rows: Sequence[Mapping[str, Any]], out: Path, title: str) -> dict[str, Path]:
+    """``compare.csv`` (columns :data:`COMPARE_COLUMNS`) and ``compare.png`` in ``out``."""
+    from cacto_cli.evaluation.figures import plot_compare
+
+    files = {"csv": out / "compare.csv", "png": out / "compare.png"}
+    with files["csv"].open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(COMPARE_COLUMNS))
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: csv_value(row[k]) for k in COMPARE_COLUMNS})
+    plot_compare(rows, files["png"], title)
+    return files

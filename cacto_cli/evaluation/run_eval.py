@@ -1,0 +1,235 @@
+"""One checkpoint of a run on a region grid (SPEC §8): the policy and/or the naive warm start.
+
+:func:`grid_eval_run` solves TO from every grid point with the warm start rolled out by a checkpoint's
+actor (and/or the naive one) and writes tables, CSV, JSON and figures. :func:`naive_grid` and
+:func:`policy_grid` go through the run's evaluation cache, so that the learning curves of
+:mod:`cacto_cli.evaluation.curves` only solve what is new.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from cacto_cli.evaluation.cache import GridCache, cache_key
+from cacto_cli.evaluation.comparison import improvement, point_outcomes
+from cacto_cli.evaluation.grid import GridSpec, check_warm_start, evaluate_grid, region_horizon, safe_name
+from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs
+from cacto_cli.evaluation.results import GridResult, PolicyGrid, finite_or_none
+from cacto_cli.evaluation.warm_starts import PolicyWarmStart, single_threaded_torch
+from cacto_cli.files import ensure_dir
+from cacto_cli.learning.checkpoint import PolicyCheckpoint
+from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.run_dir import RunDir
+from cacto_cli.settings import ProblemSpec, resolve_workers
+from cacto_cli.to.runner import TOPool
+
+
+class LazyPool:
+    """A TOPool of one problem, started on first use only (a fully cached call starts none)."""
+
+    def __init__(self, spec: ProblemSpec, workers: int, progress: str = "auto") -> None:
+        self.spec = spec
+        self.workers = int(workers)
+        self.progress = progress
+        self._pool: TOPool | None = None
+
+    def get(self) -> TOPool:
+        """The open pool (started now if needed)."""
+        if self._pool is None:
+            pool = TOPool(self.spec, self.workers, progress=self.progress)
+            pool.__enter__()
+            self._pool = pool
+        return self._pool
+
+    def close(self, terminate: bool = False) -> None:
+        """Stop the workers, if any were started."""
+        if self._pool is not None:
+            self._pool.close(terminate=terminate)
+            self._pool = None
+
+    def __enter__(self) -> LazyPool:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close(terminate=exc_type is not None)
+
+
+def naive_grid(
+    run: RunDir, grid: GridSpec, pool: LazyPool, use_cache: bool = True
+) -> tuple[GridResult, bool]:
+    """The naive-warm-start grid of a run (cached once per run); returns (result, from cache)."""
+    loaded = run.loaded
+    cache = GridCache(run.cache_dir, loaded)
+    key = cache_key(loaded, grid, "naive")
+    entry = cache.read(key, "naive") if use_cache else None
+    if entry is not None:
+        return cache.result(entry), True
+    result = evaluate_grid(loaded, grid, None, pool.workers, "naive", pool.progress, pool.get())
+    cache.write(key, "naive", result, {"checkpoint": None})
+    return result, False
+
+
+def policy_grid(
+    run: RunDir, checkpoint: PolicyCheckpoint, grid: GridSpec, pool: LazyPool, use_cache: bool = True
+) -> PolicyGrid:
+    """The grid warm-started by the checkpoint's actor; ``use_cache=False`` always solves (and stores)."""
+    loaded = run.loaded
+    cache = GridCache(run.cache_dir, loaded)
+    key = cache_key(loaded, grid, "policy", checkpoint.digest)
+    entry = cache.read(key, checkpoint.name) if use_cache else None
+    if entry is not None:
+        costs = np.array([math.nan if c is None else float(c) for c in entry["rollout_costs"]])
+        return PolicyGrid(cache.result(entry), costs, None, True)
+    spec = grid.check(loaded)
+    horizon = region_horizon(loaded.system, spec.t0)
+    t0_step = loaded.system.horizon - horizon
+    problem = OptimalControlProblem(loaded.system, loaded.cost)
+    warm = PolicyWarmStart(checkpoint.actor, problem, t0_step, horizon)
+    result = evaluate_grid(loaded, grid, warm, pool.workers, "policy", pool.progress, pool.get())
+    costs = warm.costs()
+    extra = {"checkpoint": checkpoint.info(), "rollout_costs": [finite_or_none(c) for c in costs]}
+    cache.write(key, checkpoint.name, result, extra)
+    return PolicyGrid(result, costs, warm.states, False)
+
+
+@dataclass
+class RunGridOutcome:
+    """What ``grid-eval RUN_DIR`` computed and wrote."""
+
+    run_dir: Path
+    region: str
+    warm_start: str
+    checkpoint: PolicyCheckpoint | None
+    naive: GridResult | None
+    naive_cached: bool
+    policy: PolicyGrid | None
+    improvement: dict[str, Any] | None
+    out_dir: Path
+    files: dict[str, Path] = field(default_factory=dict)
+
+    def record(self) -> dict[str, Any]:
+        """The JSON summary (also written as summary.json)."""
+        main = self.policy.result if self.policy is not None else self.naive
+        assert main is not None
+        rollout = None
+        if self.policy is not None:
+            finite = self.policy.rollout_costs[np.isfinite(self.policy.rollout_costs)]
+            rollout = {
+                "mean": float(finite.mean()) if finite.size else None,
+                "diverged": int((~np.isfinite(self.policy.rollout_costs)).sum()),
+            }
+        return {
+            "run": str(self.run_dir),
+            "system": main.system,
+            "region": self.region,
+            "warm_start": self.warm_start,
+            "checkpoint": None if self.checkpoint is None else self.checkpoint.info(),
+            "axes": list(main.axes),
+            "shape": [len(v) for v in main.axis_values],
+            "mesh": main.mesh,
+            "fix": main.fix,
+            "t0": main.t0,
+            "horizon": main.horizon,
+            "workers": main.workers,
+            "naive": None if self.naive is None else self.naive.summary,
+            "naive_cached": self.naive_cached,
+            "policy": None if self.policy is None else self.policy.result.summary,
+            "rollout": rollout,
+            "improvement": self.improvement,
+            "files": {k: str(v) for k, v in self.files.items()},
+        }
+
+
+def rollout_point_indices(count: int, wanted: int) -> list[int]:
+    """``wanted`` grid indices spread evenly over ``count`` points (first and last included)."""
+    if wanted <= 0 or count == 0:
+        return []
+    return sorted({round(float(v)) for v in np.linspace(0, count - 1, min(wanted, count))})
+
+
+def grid_eval_run(
+    run: RunDir,
+    grid: GridSpec,
+    warm_start: str = "policy",
+    checkpoint: int | str | None = "latest",
+    workers: int | None = None,
+    out_dir: str | Path | None = None,
+    progress: str = "auto",
+) -> RunGridOutcome:
+    """Evaluate one checkpoint of a run on a grid; writes under ``RUN_DIR/eval/<checkpoint>/<region>/``.
+
+    ``policy`` solves from the actor's rollouts, ``naive`` from x_init with zero controls (cached per
+    run), ``both`` does both and counts per point where the policy found a lower cost.
+    """
+    from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
+
+    check_warm_start(warm_start)
+    single_threaded_torch()
+    loaded = run.loaded
+    grid.check(loaded)
+    count = resolve_workers(loaded.settings.executor, workers)
+    chosen: PolicyCheckpoint | None = None
+    if warm_start != "naive":
+        run.require_checkpoints()
+        chosen = run.load_policy(run.select(checkpoint))
+    folder = "naive" if chosen is None else chosen.name
+    default_out = run.eval_dir / folder / f"{safe_name(grid.region)}{grid.tag}"
+    out = Path(out_dir) if out_dir is not None else default_out
+    naive: GridResult | None = None
+    naive_cached = False
+    policy: PolicyGrid | None = None
+    with LazyPool(loaded.problem_spec, count, progress) as pool:
+        if warm_start in ("naive", "both"):
+            naive, naive_cached = naive_grid(run, grid, pool)
+        if chosen is not None:
+            policy = policy_grid(run, chosen, grid, pool, use_cache=False)
+    gain = improvement(naive, policy.result) if naive is not None and policy is not None else None
+    outcome = RunGridOutcome(
+        run.path, grid.region, warm_start, chosen, naive, naive_cached, policy, gain, ensure_dir(out)
+    )
+    if naive is not None:
+        for kind, path in write_grid_outputs(naive, out, "grid_naive").items():
+            outcome.files[f"naive_{kind}"] = path
+    if policy is not None and chosen is not None:
+        for kind, path in write_grid_outputs(policy.result, out, "grid_policy").items():
+            outcome.files[f"policy_{kind}"] = path
+        picks = rollout_point_indices(policy.result.points, loaded.settings.evaluation.rollout_points)
+        if picks and policy.rollout_states is not None and policy.result.solutions is not None:
+            items = [
+                (
+                    policy.result.initial_states[i],
+                    policy.rollout_states[i],
+                    policy.result.solutions[i][0],
+                    float(policy.rollout_costs[i]),
+                    float(policy.result.costs[i]),
+                )
+                for i in picks
+            ]
+            title = f"{loaded.system.name} / {grid.region}: policy rollouts and TO from them ({chosen.name})"
+            outcome.files["trajectories_png"] = plot_rollouts(loaded, items, out / "trajectories.png", title)
+    if naive is not None and policy is not None:
+        outcome.files["comparison_csv"] = write_comparison_csv(out / "comparison.csv", naive, policy)
+        outcomes = point_outcomes(naive, policy.result)
+        outcome.files["difference_png"] = plot_difference(
+            naive, policy.result, outcomes, out / "difference.png"
+        )
+    outcome.files["summary_json"] = out / "summary.json"
+    (out / "summary.json").write_text(json.dumps(outcome.record(), indent=2))
+    return outcome
+
+
+def open_grid(run: RunDir, region: str, mesh: float | None, fix: Mapping[str, float]) -> GridSpec:
+    """A GridSpec on ``run``, checked against its system (region, mesh, fixed components)."""
+    grid = GridSpec(region, mesh, dict(fix))
+    grid.check(run.loaded, str(run.path))
+    return grid

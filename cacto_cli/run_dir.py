@@ -1,0 +1,216 @@
+"""The run directory of a training run (SPEC §9): one type that knows its files.
+
+``RUN_DIR/config.yaml`` (the resolved configuration), ``metrics.jsonl``, ``buffer.h5``,
+``checkpoints/NNNNNNN.h5``, ``eval/`` (evaluation outputs, ``eval/cache/`` for grid results) and
+``export/``. Train, evaluate, grid-eval and export all open a run through :class:`RunDir`: the
+configuration, the typed settings, the system and cost (built once, on first use), the checkpoints
+and the policy and critic of one of them.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime as _dt
+import os
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from cacto_cli.config import LoadedConfig, dump_config, load_resolved, read_yaml, resolve_settings
+from cacto_cli.errors import InvalidArgument, UserInputError
+from cacto_cli.settings import RESUMABLE_KEYS, Settings
+
+if TYPE_CHECKING:
+    from cacto_cli.learning.checkpoint import Checkpoint, PolicyCheckpoint
+
+CONFIG_FILE = "config.yaml"
+METRICS_FILE = "metrics.jsonl"
+BUFFER_FILE = "buffer.h5"
+CHECKPOINT_DIR = "checkpoints"
+EVAL_DIR = "eval"
+CACHE_DIR = "cache"
+EXPORT_DIR = "export"
+
+
+def run_config_hash(resolved: dict[str, Any]) -> str:
+    """Hash of a resolved configuration without the keys a resume may change (what a checkpoint
+    must match). It changes with any other key or value of the stored mapping, its types included:
+    a new non-resumable key (even with a default), a renamed one, or an int stored as a float."""
+    from cacto_cli.storage import config_hash
+
+    trimmed = copy.deepcopy(resolved)
+    for section, key in RESUMABLE_KEYS:
+        trimmed.get(section, {}).pop(key, None)
+    return config_hash(trimmed)
+
+
+class RunDir:
+    """A training run's directory; open one with :meth:`open` (existing) or :meth:`create` (new)."""
+
+    def __init__(self, path: str | os.PathLike[str], resolved: dict[str, Any], settings: Settings) -> None:
+        self.path = Path(path)
+        self.resolved = resolved
+        self.settings = settings
+
+    # -- finding, opening, creating ---------------------------------------------------------------
+    @staticmethod
+    def is_run_dir(path: str | os.PathLike[str]) -> bool:
+        """Whether ``path`` is a run directory (a folder holding config.yaml) rather than a CONFIG."""
+        folder = Path(path)
+        return folder.is_dir() and (folder / CONFIG_FILE).is_file()
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str]) -> RunDir:
+        """An existing run directory; its stored configuration is read and checked."""
+        folder = Path(path)
+        if not folder.is_dir():
+            raise UserInputError(f"{folder}: no such run directory")
+        config = folder / CONFIG_FILE
+        if not config.is_file():
+            raise UserInputError(f"{folder}: not a cacto run directory (no {CONFIG_FILE})")
+        resolved = read_yaml(config)
+        settings = resolve_settings(resolved, str(config))
+        return cls(folder, settings.to_dict(), settings)
+
+    @classmethod
+    def create(
+        cls, path: str | os.PathLike[str], settings: Settings, loaded: LoadedConfig | None = None
+    ) -> RunDir:
+        """A new run directory holding the resolved configuration; an existing non-empty one is refused.
+
+        ``loaded``: the system and cost of ``settings`` when the caller has built them already.
+        """
+        folder = Path(path)
+        if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+            raise UserInputError(
+                f"{folder}: run directory exists and is not empty; pass --resume {folder} to continue it "
+                "or choose another --run-dir"
+            )
+        (folder / CHECKPOINT_DIR).mkdir(parents=True, exist_ok=True)
+        run = cls(folder, settings.to_dict(), settings)
+        dump_config(run.resolved, run.config_path)
+        if loaded is not None:
+            run.__dict__["loaded"] = loaded  # the cached_property's slot
+        return run
+
+    @staticmethod
+    def default_path(config_path: str | os.PathLike[str], seed: int) -> Path:
+        """``runs/<config stem>-<date-time>-s<seed>`` under the current directory."""
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        return Path("runs") / f"{Path(config_path).stem}-{stamp}-s{seed}"
+
+    def write_config(self, settings: Settings) -> None:
+        """Store changed settings (on resume only keys outside the configuration hash change)."""
+        self.settings = settings
+        self.resolved = settings.to_dict()
+        dump_config(self.resolved, self.config_path)
+
+    # -- what it holds -----------------------------------------------------------------------------
+    @property
+    def name(self) -> str:
+        """The folder's name."""
+        return self.path.name
+
+    @property
+    def config_path(self) -> Path:
+        """``config.yaml``."""
+        return self.path / CONFIG_FILE
+
+    @property
+    def metrics_path(self) -> Path:
+        """``metrics.jsonl``."""
+        return self.path / METRICS_FILE
+
+    @property
+    def buffer_path(self) -> Path:
+        """``buffer.h5``."""
+        return self.path / BUFFER_FILE
+
+    @property
+    def checkpoint_dir(self) -> Path:
+        """``checkpoints/``."""
+        return self.path / CHECKPOINT_DIR
+
+    @property
+    def eval_dir(self) -> Path:
+        """``eval/``: the outputs of evaluate and grid-eval."""
+        return self.path / EVAL_DIR
+
+    @property
+    def cache_dir(self) -> Path:
+        """``eval/cache/``: grid results keyed by everything they depend on."""
+        return self.eval_dir / CACHE_DIR
+
+    @property
+    def export_dir(self) -> Path:
+        """``export/``."""
+        return self.path / EXPORT_DIR
+
+    @property
+    def config_hash(self) -> str:
+        """:func:`run_config_hash` of the stored configuration."""
+        return run_config_hash(self.resolved)
+
+    @cached_property
+    def loaded(self) -> LoadedConfig:
+        """The run's system, cost and regions, built on first use."""
+        return load_resolved(self.resolved, str(self.config_path))
+
+    # -- checkpoints -------------------------------------------------------------------------------
+    def checkpoint_path(self, updates: int) -> Path:
+        """``checkpoints/NNNNNNN.h5`` for a number of updates."""
+        from cacto_cli.learning.checkpoint import checkpoint_path
+
+        return checkpoint_path(self.path, updates)
+
+    def checkpoints(self) -> list[tuple[int, Path]]:
+        """The run's checkpoints as (updates, path), sorted by updates."""
+        from cacto_cli.learning.checkpoint import list_checkpoints
+
+        return list_checkpoints(self.path)
+
+    def latest_checkpoint(self) -> Path | None:
+        """The checkpoint with the most updates, or None."""
+        found = self.checkpoints()
+        return found[-1][1] if found else None
+
+    def require_checkpoints(self) -> list[tuple[int, Path]]:
+        """The checkpoints; none is a UserInputError."""
+        found = self.checkpoints()
+        if not found:
+            raise UserInputError(f"{self.checkpoint_dir}: no checkpoint files; train first (cacto train)")
+        return found
+
+    def select(self, spec: int | str | None = "latest") -> Path:
+        """Checkpoint ``spec`` (its number of updates) or the latest one; absent → UserInputError."""
+        if spec is None or spec == "latest":
+            return self.require_checkpoints()[-1][1]
+        text = str(spec).strip()
+        if not text.isdigit():
+            raise InvalidArgument("checkpoint", f"expected a number of updates or 'latest', got {spec!r}")
+        path = self.checkpoint_path(int(text))
+        if not path.is_file():
+            available = ", ".join(str(updates) for updates, _ in self.checkpoints()) or "none"
+            raise UserInputError(f"{path}: no such checkpoint (available updates: {available})")
+        return path
+
+    def load_checkpoint(self, path: Path) -> Checkpoint:
+        """A checkpoint of this run, its networks checked against the run's system."""
+        from cacto_cli.learning.checkpoint import load_checkpoint
+
+        checkpoint = load_checkpoint(path)
+        system = self.loaded.system
+        n, m = system.n, system.m
+        actor, critic = checkpoint.actor, checkpoint.critic
+        if critic.n_state != n or actor.n_state != n or actor.n_control != m:
+            raise UserInputError(
+                f"{path}: networks do not match the run's system (n={n}, m={m}); "
+                "is it from this run directory?"
+            )
+        return checkpoint
+
+    def load_policy(self, path: Path) -> PolicyCheckpoint:
+        """The actor and critic (eval mode) and counters of a checkpoint of this run."""
+        from cacto_cli.learning.checkpoint import PolicyCheckpoint
+
+        return PolicyCheckpoint.of(self.load_checkpoint(path))

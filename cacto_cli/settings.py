@@ -1,0 +1,464 @@
+"""Typed settings: the framework's configuration sections as frozen dataclasses that *are* the schema.
+
+Each field states its default, its type (``float``, ``int``, ``bool``, a ``Literal`` of choices, a
+tuple of positive integers or a mapping), an optional range rule and one help sentence, in one
+place; validation, ``cacto config show`` and the README's configuration table are all derived from
+here. The ``system`` and ``cost`` sections belong to plugins: :class:`PluginSettings` holds the
+plugin's name and its options as the plugin declared them.
+
+A resolved configuration is stored (``config.yaml``), hashed (checkpoints) and sent to TO workers
+as plain data: :meth:`Settings.to_dict` gives exactly the mapping that the loader validated, with
+numbers normalized (floats for ``float`` fields) and lists kept as lists, so the stored form and the
+hash of an existing run do not depend on how the settings are represented in memory.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import typing
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from cacto_cli.errors import ConfigError, InvalidArgument
+
+# --------------------------------------------------------------------------------------------------
+# Declaring a field
+
+
+@dataclass(frozen=True)
+class Rule:
+    """A range check: ``text`` is what an error says ("must be > 0"), ``shown`` what the README shows."""
+
+    text: str
+    check: Callable[[Any], bool]
+    shown: str = ""
+
+    @property
+    def display(self) -> str:
+        """The rule as the configuration table shows it."""
+        return self.shown or self.text
+
+
+POSITIVE = Rule("> 0", lambda v: v > 0)
+NON_NEGATIVE = Rule(">= 0", lambda v: v >= 0, "≥ 0")
+UNIT_INTERVAL = Rule("in (0, 1]", lambda v: 0 < v <= 1, "(0, 1]")
+FRACTION = Rule("in [0, 1]", lambda v: 0 <= v <= 1, "[0, 1]")
+AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
+PRINT_LEVEL = Rule("in 0..12", lambda v: 0 <= v <= 12, "0..12")
+POSITIVE_INTEGERS = Rule(
+    "a list of positive integers",
+    lambda v: len(v) > 0 and all(isinstance(k, int) and not isinstance(k, bool) and k > 0 for k in v),
+    "positive integers",
+)
+
+
+def setting(default: Any, help: str, rule: Rule | None = None, shown: str = "") -> Any:
+    """A dataclass field with its help sentence and range rule (``shown``: the README's default)."""
+    metadata = {"help": help, "rule": rule, "shown": shown}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+# --------------------------------------------------------------------------------------------------
+# The sections
+
+
+@dataclass(frozen=True)
+class TOSettings:
+    """``to:``: the trajectory-optimization solver and the guards around each solve."""
+
+    solver: Literal["fatrop", "ipopt"] = setting(
+        "fatrop", "NLP solver: fatrop (structure-exploiting interior point) or ipopt (with MUMPS)"
+    )
+    tol: float = setting(1e-6, "convergence tolerance of the solver", POSITIVE, "1e-06")
+    max_iter: int = setting(1000, "iteration limit of one solve", POSITIVE)
+    print_level: int = setting(0, "solver verbosity (0: silent, output captured per solve)", PRINT_LEVEL)
+    control_bounds: Literal["penalty", "hard"] = setting(
+        "penalty", "control limits as the cost's penalty only, or also as hard bounds in the NLP"
+    )
+    linear_solver: Literal["mumps"] = setting("mumps", "IPOPT's linear solver (no HSL here)")
+    acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", POSITIVE, "1e-04")
+    max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", POSITIVE)
+    solver_cache_mb: int = setting(768, "solver memory per worker", POSITIVE)
+    fallback: Literal["naive", "none"] = setting(
+        "naive", "training: re-solve failed warm-started problems from the naive warm start"
+    )
+    warm_start_limit: float = setting(
+        10.0,
+        "a warm start beyond this multiple of the sampling box or of `control_max` is not used",
+        AT_LEAST_ONE,
+    )
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """``training:``: the CACTO-SL loop, the networks' optimization and the replay buffer."""
+
+    e_update: int = setting(200, "TO problems per iteration", POSITIVE)
+    full_horizon_fraction: float = setting(
+        0.5,
+        "share of each TO phase's episodes started at t = 0; the others, and all of them in the "
+        "reference, start at a uniform step in 1 … T−1; see docs/results.md",
+        FRACTION,
+    )
+    updates_per_iteration: tuple[int, ...] = setting(
+        [1000, 4000, 7000, 10000, 13000, 16000],
+        "K: network updates of each iteration, the last entry repeating",
+        POSITIVE_INTEGERS,
+    )
+    max_updates: int = setting(50000, "training stops after this many network updates", POSITIVE)
+    batch_size: int = setting(128, "replay-buffer records per update", POSITIVE)
+    buffer_size: int = setting(65536, "replay-buffer capacity (records)", POSITIVE)
+    lr_critic: float = setting(5e-4, "Adam learning rate of the critic", POSITIVE, "5e-04")
+    lr_actor: float = setting(1e-3, "Adam learning rate of the actor", POSITIVE, "1e-03")
+    tau: float = setting(1e-3, "target critic soft update", UNIT_INTERVAL, "1e-03")
+    td_steps: int = setting(50, "L: steps of the TD(L) critic target", NON_NEGATIVE)
+    monte_carlo: bool = setting(False, "critic target: the full cost-to-go instead of TD(L)")
+    k_s: float = setting(1e3, "Sobolev weight; 0 is plain CACTO", NON_NEGATIVE, "1000.0")
+    reg_l1: float = setting(
+        0.0, "actor L1 regularization; the reference uses 1e-2, see docs/results.md", NON_NEGATIVE
+    )
+    reg_l2: float = setting(0.0, "actor L2 regularization", NON_NEGATIVE)
+    prioritized: bool = setting(False, "prioritized experience replay")
+    prioritized_alpha: float = setting(0.6, "priority exponent α", NON_NEGATIVE)
+    prioritized_beta: float = setting(0.4, "importance-weight exponent β", NON_NEGATIVE)
+    prioritized_epsilon: float = setting(1e-6, "priority offset ε", POSITIVE, "1e-06")
+    checkpoint_every: int = setting(5000, "updates between checkpoints", POSITIVE)
+    device: Literal["cpu", "cuda", "auto"] = setting("cpu", "where the networks train")
+    compile: Literal["auto", "true", "false"] = setting(
+        "auto",
+        "the network update as one `torch.compile` graph; `auto`: on when a working C++ compiler is "
+        "found, `false`: the eager reference; see `cacto train`",
+    )
+    seed: int = setting(0, "seed of Python, NumPy, torch and the state sampler", NON_NEGATIVE)
+
+
+@dataclass(frozen=True)
+class NetworkSettings:
+    """``networks:``: the critic's and the actor's architecture."""
+
+    critic_type: Literal["sine", "elu", "relu", "sine-elu"] = setting("sine", "critic activations")
+    critic_hidden: tuple[int, ...] = setting([64, 64, 128, 128], "critic hidden widths", POSITIVE_INTEGERS)
+    omega0: float = setting(10.0, "SIREN ω0; the reference uses 30, see docs/results.md", POSITIVE)
+    actor_hidden: tuple[int, ...] = setting([256, 256], "actor hidden widths", POSITIVE_INTEGERS)
+    actor_output: Literal["linear", "tanh"] = setting(
+        "linear", "`tanh`: u_max·tanh, the policy stays within the control limits"
+    )
+    embed_angles: bool = setting(
+        True,
+        "the system's `angle_states` enter the networks as (sin θ, cos θ), so V and π are 2π-periodic "
+        "in them; `false`: raw normalized input like every other state",
+    )
+
+
+@dataclass(frozen=True)
+class ExecutorSettings:
+    """``executor:``: where TO runs."""
+
+    workers: int = setting(2, "TO worker processes", POSITIVE)
+
+
+@dataclass(frozen=True)
+class EvaluationSettings:
+    """``evaluation:``: the regions a config adds to its system's, and the figures of grid-eval."""
+
+    regions: Mapping[str, Any] = setting({}, "regions a config adds to its system's (see below)")
+    rollout_points: int = setting(6, "rollouts drawn in grid-eval's trajectories.png", NON_NEGATIVE)
+
+
+@dataclass(frozen=True)
+class PluginSettings:
+    """A ``system:`` or ``cost:`` section: the plugin's name and its resolved options."""
+
+    name: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``{"name": ..., **options}``, the stored form."""
+        return {"name": self.name, **copy.deepcopy(dict(self.options))}
+
+    @classmethod
+    def from_dict(cls, section: Mapping[str, Any]) -> PluginSettings:
+        """The inverse of :meth:`to_dict`."""
+        options = {k: copy.deepcopy(v) for k, v in section.items() if k != "name"}
+        return cls(str(section["name"]), options)
+
+
+SECTION_TYPES: dict[str, type] = {
+    "to": TOSettings,
+    "training": TrainingSettings,
+    "networks": NetworkSettings,
+    "executor": ExecutorSettings,
+    "evaluation": EvaluationSettings,
+}
+PLUGIN_SECTIONS = ("system", "cost")
+SECTIONS = (*PLUGIN_SECTIONS, *SECTION_TYPES)
+
+# Keys that may change when a run is resumed (they do not alter what the run computed so far); they
+# are left out of the configuration hash that a checkpoint must match. The robustness settings of TO
+# are among them: a run that times out too eagerly can be continued with a longer limit (what the
+# next TO phases store may then differ from an uninterrupted run).
+RESUMABLE_KEYS = (
+    ("training", "max_updates"),
+    ("training", "device"),
+    ("training", "compile"),
+    ("executor", "workers"),
+    ("to", "max_seconds"),
+    ("to", "solver_cache_mb"),
+    ("to", "fallback"),
+    ("to", "warm_start_limit"),
+)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """A resolved configuration: the system and cost plugins with their options, and every section."""
+
+    system: PluginSettings
+    cost: PluginSettings
+    to: TOSettings = field(default_factory=TOSettings)
+    training: TrainingSettings = field(default_factory=TrainingSettings)
+    networks: NetworkSettings = field(default_factory=NetworkSettings)
+    executor: ExecutorSettings = field(default_factory=ExecutorSettings)
+    evaluation: EvaluationSettings = field(default_factory=EvaluationSettings)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved configuration as plain data: what config.yaml holds and what is hashed."""
+        out: dict[str, Any] = {"system": self.system.to_dict(), "cost": self.cost.to_dict()}
+        for section in SECTION_TYPES:
+            out[section] = section_to_dict(getattr(self, section))
+        return out
+
+    @classmethod
+    def from_dict(cls, resolved: Mapping[str, Any], source: str = "<resolved config>") -> Settings:
+        """Typed settings from a resolved mapping (every key present or defaulted, each checked)."""
+        sections = {name: section_from_dict(kind, resolved.get(name) or {}, source, name)
+                    for name, kind in SECTION_TYPES.items()}  # fmt: skip
+        return cls(
+            PluginSettings.from_dict(resolved["system"]),
+            PluginSettings.from_dict(resolved["cost"]),
+            **sections,
+        )
+
+
+@dataclass(frozen=True)
+class ProblemSpec:
+    """What a TO worker needs to build its problem: the two plugins with their options, the TO settings."""
+
+    system: PluginSettings
+    cost: PluginSettings
+    to: TOSettings = field(default_factory=TOSettings)
+
+
+def check_workers(workers: int) -> int:
+    """A number of TO worker processes, at least one (:class:`InvalidArgument` ``workers`` otherwise)."""
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise InvalidArgument("workers", f"must be >= 1, got {workers}")
+    return int(workers)
+
+
+def resolve_workers(executor: ExecutorSettings, workers: int | None = None) -> int:
+    """``workers`` when given, else ``executor.workers``; checked by :func:`check_workers`."""
+    return check_workers(executor.workers if workers is None else workers)
+
+
+# --------------------------------------------------------------------------------------------------
+# The schema derived from the dataclasses
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """One option as the loader, the README table and ``cacto config show`` see it."""
+
+    section: str
+    name: str
+    kind: str  # "float" | "int" | "bool" | "choice" | "int_list" | "mapping"
+    default: Any  # in the stored form (lists, not tuples)
+    help: str
+    rule: Rule | None = None
+    choices: tuple[str, ...] = ()
+    shown_default: str = ""
+
+    @property
+    def takes_booleans(self) -> bool:
+        """A choice among strings that include "true" and "false" also takes YAML's booleans."""
+        return self.kind == "choice" and {"true", "false"} <= set(self.choices)
+
+    @property
+    def key(self) -> str:
+        """``section.name``."""
+        return f"{self.section}.{self.name}"
+
+    @property
+    def allowed(self) -> str:
+        """What values are allowed, as the configuration table shows it."""
+        if self.choices:
+            return ", ".join(self.choices)
+        if self.kind == "bool":
+            return "true, false"
+        if self.kind == "mapping":
+            return "named regions, see below"
+        return self.rule.display if self.rule is not None else ""
+
+    @property
+    def default_text(self) -> str:
+        """The default as the configuration table shows it."""
+        if self.shown_default:
+            return self.shown_default
+        value = self.default
+        if isinstance(value, bool):
+            return "true" if value else "false"
+        return str(value)
+
+    def check(self, value: Any, source: str) -> Any:
+        """The value in its stored form; a wrong type, choice or range is a :class:`ConfigError`."""
+        key = self.key
+        if isinstance(value, bool) and self.takes_booleans:  # YAML reads true/false as booleans
+            value = "true" if value else "false"
+        if not _type_ok(value, self.kind):
+            expected = "a string or true or false" if self.takes_booleans else _TYPE_NAMES[self.kind]
+            raise ConfigError(source, key, f"expected {expected}, got {value!r}")
+        if self.choices and value not in self.choices:
+            hint = _suggest(str(value), self.choices)
+            raise ConfigError(source, key, f"must be one of {', '.join(self.choices)}, got {value!r}{hint}")
+        if self.rule is not None and not self.rule.check(value):
+            raise ConfigError(source, key, f"must be {self.rule.text}, got {value!r}")
+        return float(value) if self.kind == "float" else value
+
+
+_TYPE_NAMES = {
+    "float": "a number",
+    "int": "an integer",
+    "bool": "true or false",
+    "choice": "a string",
+    "int_list": "a list",
+    "mapping": "a mapping",
+}
+
+
+def _type_ok(value: Any, kind: str) -> bool:
+    if isinstance(value, bool) and kind != "bool":
+        return False
+    if kind == "float":
+        return isinstance(value, (int, float)) and math.isfinite(value)
+    expected = {"int": int, "bool": bool, "choice": str, "int_list": list, "mapping": dict}[kind]
+    return isinstance(value, expected)
+
+
+def _suggest(name: str, candidates: tuple[str, ...]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
+    origin = typing.get_origin(annotation)
+    if origin is Literal:
+        return "choice", tuple(str(a) for a in typing.get_args(annotation))
+    if annotation is float:
+        return "float", ()
+    if annotation is bool:
+        return "bool", ()
+    if annotation is int:
+        return "int", ()
+    if origin is tuple:
+        return "int_list", ()
+    if origin in (Mapping, dict) or annotation is dict:
+        return "mapping", ()
+    raise TypeError(f"unsupported settings type {annotation!r}")
+
+
+def _default_of(f: dataclasses.Field[Any]) -> Any:
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return f.default_factory()  # type: ignore[misc]
+
+
+def fields_of(section: str) -> dict[str, FieldSpec]:
+    """The options of a framework section, in declaration order."""
+    return _SCHEMA[section]
+
+
+def _build_schema() -> dict[str, dict[str, FieldSpec]]:
+    schema: dict[str, dict[str, FieldSpec]] = {}
+    for section, cls in SECTION_TYPES.items():
+        hints = typing.get_type_hints(cls)
+        specs = {}
+        for f in dataclasses.fields(cls):
+            kind, choices = _kind_of(hints[f.name])
+            specs[f.name] = FieldSpec(
+                section=section,
+                name=f.name,
+                kind=kind,
+                default=_default_of(f),
+                help=str(f.metadata.get("help", "")),
+                rule=f.metadata.get("rule"),
+                choices=choices,
+                shown_default=str(f.metadata.get("shown", "")),
+            )
+        schema[section] = specs
+    return schema
+
+
+_SCHEMA = _build_schema()
+#: section -> option -> :class:`FieldSpec`, for every framework section.
+SCHEMA: Mapping[str, Mapping[str, FieldSpec]] = _SCHEMA
+
+
+def iter_fields() -> Iterator[FieldSpec]:
+    """Every framework option, section by section."""
+    for specs in _SCHEMA.values():
+        yield from specs.values()
+
+
+def resolve_section(section: str, raw: Mapping[str, Any], source: str) -> dict[str, Any]:
+    """A section's options in stored form: every key checked, every missing one defaulted."""
+    specs = _SCHEMA[section]
+    for key in raw:
+        if key not in specs:
+            raise ConfigError(source, f"{section}.{key}", f"unknown key{_suggest(str(key), tuple(specs))}")
+    return {
+        name: spec.check(raw[name] if name in raw else copy.deepcopy(spec.default), source)
+        for name, spec in specs.items()
+    }
+
+
+def section_to_dict(value: Any) -> dict[str, Any]:
+    """A settings section in stored form (tuples as lists, mappings copied)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(value):
+        item = getattr(value, f.name)
+        if isinstance(item, tuple):
+            item = list(item)
+        elif isinstance(item, Mapping):
+            item = copy.deepcopy(dict(item))
+        out[f.name] = item
+    return out
+
+
+def section_from_dict(cls: type, raw: Mapping[str, Any], source: str, section: str) -> Any:
+    """A typed settings section from (possibly partial) stored-form options, checked by the schema."""
+    values = resolve_section(section, raw, source)
+    typed = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items()}
+    return cls(**typed)
+
+
+def to_settings(options: TOSettings | Mapping[str, Any] | None, source: str = "to options") -> TOSettings:
+    """TOSettings as given, or from a partial mapping of ``to:`` options (checked like a config)."""
+    if isinstance(options, TOSettings):
+        return options
+    return section_from_dict(TOSettings, dict(options or {}), source, "to")  # type: ignore[no-any-return]
+
+
+def markdown_table() -> str:
+    """The README's configuration table of the framework's sections, generated from the schema."""
+    lines = ["| key | default | allowed | meaning |", "| --- | --- | --- | --- |"]
+    for spec in iter_fields():
+        meaning = spec.help[0].upper() + spec.help[1:] + "." if spec.help else ""
+        lines.append(f"| `{spec.key}` | `{spec.default_text}` | {spec.allowed} | {meaning} |")
+    return "\n".join(lines)
