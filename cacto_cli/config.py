@@ -54,8 +54,9 @@ NUMBER = (int, float)
 def _type_name(kind: type | tuple[type, ...]) -> str:
     if kind == NUMBER:
         return "a number"
-    names = {int: "an integer", str: "a string", bool: "true or false", list: "a list", dict: "a mapping"}
-    return names.get(kind, str(kind))  # type: ignore[call-overload]
+    names: dict[Any, str] = {int: "an integer", str: "a string", bool: "true or false", list: "a list"}
+    names[dict] = "a mapping"
+    return names.get(kind, str(kind))
 
 
 def _type_ok(value: Any, kind: type | tuple[type, ...]) -> bool:

@@ -26,6 +26,7 @@ def cacto_register_systems() -> list[SystemPlugin]:
     must return a :class:`cacto_cli.contracts.System`. It is built with its default options and
     checked when the plugin is loaded; a system that fails the checks is refused with its name.
     """
+    raise NotImplementedError  # a specification: plugins implement it
 
 
 @hookspec
@@ -35,3 +36,4 @@ def cacto_register_costs() -> list[CostPlugin]:
     Each cost is built for a system from its options (the ``cost:`` section of a config, minus
     ``name``) and must return a :class:`cacto_cli.contracts.Cost` with running and terminal costs.
     """
+    raise NotImplementedError  # a specification: plugins implement it

@@ -376,7 +376,9 @@ def _kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
 def _default_of(f: dataclasses.Field[Any]) -> Any:
     if f.default is not dataclasses.MISSING:
         return f.default
-    return f.default_factory()  # type: ignore[misc]
+    factory = f.default_factory
+    assert callable(factory)
+    return factory()
 
 
 def fields_of(section: str) -> dict[str, FieldSpec]:
@@ -452,7 +454,8 @@ def to_settings(options: TOSettings | Mapping[str, Any] | None, source: str = "t
     """TOSettings as given, or from a partial mapping of ``to:`` options (checked like a config)."""
     if isinstance(options, TOSettings):
         return options
-    return section_from_dict(TOSettings, dict(options or {}), source, "to")  # type: ignore[no-any-return]
+    settings: TOSettings = section_from_dict(TOSettings, dict(options or {}), source, "to")
+    return settings
 
 
 def markdown_table() -> str:

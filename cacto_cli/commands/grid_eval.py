@@ -85,8 +85,8 @@ def _compare_groups(targets: list[Path], labels: list[str] | None) -> dict[str, 
         )
     groups: dict[str, list[RunDir]] = {}
     for key, path in given.items():
-        run = RunDir.open(path)
-        groups.setdefault(labelled.get(key) or default_group(run.settings.training), []).append(run)
+        opened = RunDir.open(path)
+        groups.setdefault(labelled.get(key) or default_group(opened.settings.training), []).append(opened)
     return groups
 
 
@@ -161,7 +161,8 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
     columns = ("warm start", "points", "mean", "median", "q1", "q3", "min", "max", "failures")
     for column in columns:
         table.add_column(column, justify="right")
-    for label, result in (("naive", outcome.naive), ("policy", outcome.policy and outcome.policy.result)):
+    policy = outcome.policy.result if outcome.policy is not None else None
+    for label, result in (("naive", outcome.naive), ("policy", policy)):
         if result is None:
             continue
         s = result.summary

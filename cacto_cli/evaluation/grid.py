@@ -31,7 +31,7 @@ def check_warm_start(warm_start: str) -> WarmStart:
     """One of :data:`WARM_STARTS` (an :class:`InvalidArgument` ``warm_start`` otherwise)."""
     if warm_start not in WARM_STARTS:
         raise InvalidArgument("warm_start", f"must be one of {', '.join(WARM_STARTS)}, got {warm_start!r}")
-    return warm_start  # type: ignore[return-value]
+    return warm_start
 
 
 def check_region(loaded: LoadedConfig, region_name: str, where: str = "") -> Region:

@@ -7,7 +7,7 @@ exactly and it serializes with ``Function.save``; ``casadi.Function.load`` reads
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import casadi as ca
 import numpy as np
@@ -57,7 +57,7 @@ def network_expression(network: Actor | Critic, x_aug: ca.MX) -> ca.MX:
         kinds, omega0 = ("relu",) * len(network.linears), 1.0
     h = _normalize(network.normalization, x_aug)
     for layer, kind in zip(network.linears, kinds, strict=True):
-        h = _activate(kind, _affine(layer, h), omega0)
+        h = _activate(kind, _affine(cast(nn.Linear, layer), h), omega0)
     out = _affine(network.output, h)
     if isinstance(network, Actor) and network.bounded:
         out = _dm(network.output_bound) * ca.tanh(out)
@@ -77,7 +77,8 @@ def write(request: ExportRequest) -> dict[str, Any]:
     """Build the function and save it with CasADi's own serialization."""
     function = casadi_function(request.network, request.what, request.input_name, request.output_name)
     function.save(str(request.path))
-    return {"casadi_version": ca.__version__, "function_name": request.what, "graph": "MX"}
+    version = ca.__version__  # type: ignore[attr-defined]  # casadi's stubs leave it out
+    return {"casadi_version": version, "function_name": request.what, "graph": "MX"}
 
 
 def evaluate(path: Path, x_aug: np.ndarray) -> np.ndarray:

@@ -63,6 +63,8 @@ def _export_dynamo(request: ExportRequest) -> Any:
         external_data=False,
         verbose=False,
     )
+    if program is None:  # torch returns None only for the legacy exporter
+        raise RuntimeError("torch.onnx.export(dynamo=True) returned no program")
     return program.model_proto
 
 
@@ -73,7 +75,7 @@ def _export_legacy(request: ExportRequest) -> Any:
     torch.onnx.export(
         request.network,
         (request.example,),
-        buffer,
+        buffer,  # type: ignore[arg-type]  # a file object works; the annotation names paths only
         dynamo=False,
         opset_version=OPSET,
         input_names=[request.input_name],

@@ -164,6 +164,7 @@ class Critic(nn.Module):
         self.linears = nn.ModuleList(nn.Linear(a, b) for a, b in itertools.pairwise(sizes))
         self.output = nn.Linear(sizes[-1], 1)
         for index, (layer, layer_kind) in enumerate(zip(self.linears, self.layer_kinds, strict=True)):
+            assert isinstance(layer, nn.Linear)
             if layer_kind == "sine":
                 fan_in = layer.in_features
                 bound = 1.0 / fan_in if index == 0 else math.sqrt(6.0 / fan_in) / self.omega0
@@ -234,6 +235,8 @@ class Actor(nn.Module):
     so the policy never leaves |u| ≤ u_max. ``angle_indices``: states that enter as (sin θ, cos θ),
     see :class:`InputNormalization`.
     """
+
+    output_bound: torch.Tensor  # a buffer, registered when the output is bounded
 
     def __init__(
         self,

@@ -276,17 +276,17 @@ _WORKER_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM
 @contextmanager
 def _worker_environment() -> Iterator[None]:
     """Thread limits in the environment the spawned workers inherit (user settings win)."""
-    saved = {key: os.environ.get(key) for key in _WORKER_THREADS}
+    saved: dict[str, str | None] = {key: os.environ.get(key) for key in _WORKER_THREADS}
     for key, value in _WORKER_THREADS.items():
         os.environ.setdefault(key, value)
     try:
         yield
     finally:
-        for key, value in saved.items():
-            if value is None:
+        for key, previous in saved.items():
+            if previous is None:
                 os.environ.pop(key, None)
             else:
-                os.environ[key] = value
+                os.environ[key] = previous
 
 
 @dataclass

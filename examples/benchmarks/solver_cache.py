@@ -37,8 +37,8 @@ def child(args: argparse.Namespace) -> None:
     loaded = load_config(args.config, [f"to.solver_cache_mb={args.budget}"])
     system = loaded.system
     problem = OptimalControlProblem(system, loaded.cost)
-    optimizer = TrajectoryOptimizer(problem, loaded.data["to"])
-    fraction = float(loaded.data["training"]["full_horizon_fraction"])
+    optimizer = TrajectoryOptimizer(problem, loaded.settings.to)
+    fraction = loaded.settings.training.full_horizon_fraction
     rng = np.random.default_rng(args.seed)
     builds = 0
     for phase in range(args.phases):
@@ -89,7 +89,7 @@ def main() -> None:
         sys.path.insert(0, str(REPO))
         from cacto_cli.config import load_config
 
-        args.budget = int(load_config(args.config).data["to"]["solver_cache_mb"])
+        args.budget = load_config(args.config).settings.to.solver_cache_mb
     print(f"{args.config}: {args.phases} phases of {args.tasks} problems, one worker, naive warm starts")
     variants = {f"budget {args.budget} MB": args.budget, "unbounded (before)": UNBOUNDED_MB}
     results = {name: run_variant(args, budget) for name, budget in variants.items()}

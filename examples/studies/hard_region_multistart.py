@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from cacto_cli.config import load_config
-from cacto_cli.evaluation.grid import evaluate_grid, region_horizon
+from cacto_cli.evaluation.grid import GridSpec, evaluate_grid, region_horizon
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.to.runner import TOPool
 
@@ -51,19 +51,20 @@ def main() -> None:
     loaded = load_config(args.config)
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     region = loaded.regions[args.region]
-    horizon = region_horizon(loaded, region.t0)
+    horizon = region_horizon(loaded.system, region.t0)
     u_max = np.asarray(loaded.system.control_max, dtype=float)
     if problem.m != 2:
         raise SystemExit("this study pushes in planar directions: it needs a system with 2 controls")
-    with TOPool(loaded.data, args.workers, progress="off") as pool:
-        naive = evaluate_grid(loaded, args.region, workers=args.workers, pool=pool)
+    grid = GridSpec(args.region)
+    with TOPool(loaded.problem_spec, args.workers, progress="off") as pool:
+        naive = evaluate_grid(loaded, grid, workers=args.workers, pool=pool)
         best = np.where(naive.successes, naive.costs, np.inf)
         for angle in np.linspace(0, 2 * np.pi, 16, endpoint=False):
             for seconds in (1.0, 3.0):
                 steps = min(horizon, round(seconds / loaded.system.dt))
                 control = u_max * np.array([np.cos(angle), np.sin(angle)])
                 warm_start = push_warm_start(problem, horizon, control, steps)
-                result = evaluate_grid(loaded, args.region, warm_start, workers=args.workers, pool=pool)
+                result = evaluate_grid(loaded, grid, warm_start, workers=args.workers, pool=pool)
                 best = np.minimum(best, np.where(result.successes, result.costs, np.inf))
     for label, costs in (("naive", naive.costs), ("best of 33 warm starts", best)):
         q1, median, q3 = np.percentile(costs, [25, 50, 75])
