@@ -75,5 +75,13 @@ class RegionError(InvalidArgument):
         self.valid = sorted(valid)
 
 
+class RunDirExistsError(UserInputError):
+    """A new run directory was asked for where a non-empty one exists."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__(f"{path}: run directory exists and is not empty")
+        self.path = path
+
+
 class WarmStartError(UserInputError):
     """A warm start that TO cannot start from: wrong shapes or values that are not finite."""

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cacto_cli.config import LoadedConfig, dump_config, load_resolved, read_yaml, resolve_settings
-from cacto_cli.errors import InvalidArgument, UserInputError
+from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
 from cacto_cli.settings import RESUMABLE_KEYS, Settings
 
 if TYPE_CHECKING:
@@ -82,10 +82,7 @@ class RunDir:
         """
         folder = Path(path)
         if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
-            raise UserInputError(
-                f"{folder}: run directory exists and is not empty; pass --resume {folder} to continue it "
-                "or choose another --run-dir"
-            )
+            raise RunDirExistsError(str(folder))
         (folder / CHECKPOINT_DIR).mkdir(parents=True, exist_ok=True)
         run = cls(folder, settings.to_dict(), settings)
         dump_config(run.resolved, run.config_path)

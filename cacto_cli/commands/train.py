@@ -10,10 +10,10 @@ import typer
 
 from cacto_cli.commands._app import app, run_command
 from cacto_cli.config import apply_overrides, build_problem_parts, read_yaml, resolve_settings
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import RunDirExistsError, UserInputError
 from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
-from cacto_cli.settings import RESUMABLE_KEYS, resolve_workers
+from cacto_cli.settings import RESUMABLE_KEYS, check_workers, resolve_workers
 
 if TYPE_CHECKING:
     from cacto_cli.learning.reporting import Reporter
@@ -42,8 +42,8 @@ def start_training(
     reporter = reporter or Reporter()
     if iterations is not None and iterations <= 0:
         raise UserInputError(f"--iterations must be > 0, got {iterations}")
-    if workers is not None and workers <= 0:
-        raise UserInputError(f"--workers must be > 0, got {workers}")
+    if workers is not None:
+        check_workers(workers)  # before a run directory is created
     if resume is not None:
         if config is not None or run_dir is not None or seed is not None:
             raise UserInputError(
@@ -80,7 +80,12 @@ def start_training(
         target = run_dir or RunDir.default_path(config, settings.training.seed)
         # Refused before anything is written: cuda without a GPU, compile without a C++ compiler.
         compile_decision(settings.training.compile, select_device(settings.training.device))
-        run = RunDir.create(target, settings, loaded)
+        try:
+            run = RunDir.create(target, settings, loaded)
+        except RunDirExistsError as exc:
+            raise UserInputError(
+                f"{exc}; pass --resume {target} to continue it or choose another --run-dir"
+            ) from None
     n_workers = resolve_workers(run.settings.executor, workers)
     reporter.line(f"run directory: {run.path}")
     seed_value = run.settings.training.seed

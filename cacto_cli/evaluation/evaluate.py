@@ -21,7 +21,7 @@ import torch
 
 from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import System
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.evaluation.comparison import outcome_of
 from cacto_cli.evaluation.results import finite_or_none
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, rollout_costs, single_threaded_torch
@@ -99,7 +99,8 @@ def _initial_states(x0: Sequence[np.ndarray] | None, system: System) -> np.ndarr
             raise UserInputError(f"initial states must have {system.n} components, got {states.shape[1]}")
         return states
     if system.evaluation_states is None or len(system.evaluation_states) == 0:
-        raise UserInputError(f"system {system.name!r} has no configured evaluation states; pass --x0")
+        message = f"system {system.name!r} has no configured evaluation states; give the initial states"
+        raise InvalidArgument("x0", message)
     return np.asarray(system.evaluation_states, dtype=float).reshape(-1, system.n)
 
 

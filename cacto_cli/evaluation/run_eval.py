@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -226,10 +225,3 @@ def grid_eval_run(
     outcome.files["summary_json"] = out / "summary.json"
     (out / "summary.json").write_text(json.dumps(outcome.record(), indent=2))
     return outcome
-
-
-def open_grid(run: RunDir, region: str, mesh: float | None, fix: Mapping[str, float]) -> GridSpec:
-    """A GridSpec on ``run``, checked against its system (region, mesh, fixed components)."""
-    grid = GridSpec(region, mesh, dict(fix))
-    grid.check(run.loaded, str(run.path))
-    return grid
