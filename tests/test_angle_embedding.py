@@ -32,6 +32,7 @@ from cacto_cli.learning.networks import (
 )
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.trainer import Trainer
+from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states, read_json_attr
 
 DUBINS = Path(__file__).resolve().parents[1] / "plugins" / "dubins.yaml"
@@ -203,7 +204,8 @@ def car_trainer(tmp_path: Path, embed: bool) -> Trainer:
         "networks.critic_hidden=[16, 16]",
         "networks.actor_hidden=[16, 16]",
     ]
-    return Trainer(load_config(DUBINS, overrides), tmp_path, seed=4, reporter=Reporter(quiet=True))
+    loaded = load_config(DUBINS, overrides)
+    return Trainer(RunDir.create(tmp_path, loaded.settings, loaded), Reporter(quiet=True), seed=4)
 
 
 def test_embed_angles_defaults_to_true() -> None:

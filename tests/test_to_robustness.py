@@ -22,9 +22,10 @@ from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
 from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
 from cacto_cli.learning.checkpoint import list_checkpoints, load_checkpoint
+from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.run_dir import METRICS_FILE, MetricsLog
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.run_dir import METRICS_FILE
 from cacto_cli.to.engine import TrajectoryOptimizer
 from cacto_cli.to.runner import (
     DIVERGED_STATUS,

@@ -88,8 +88,7 @@ def start_training(
             ) from None
     n_workers = resolve_workers(run.settings.executor, workers)
     reporter.line(f"run directory: {run.path}")
-    seed_value = run.settings.training.seed
-    return train(run.loaded, run.path, seed_value, n_workers, resume is not None, iterations, reporter)
+    return train(run, n_workers, resume is not None, iterations, reporter)
 
 
 @app.command("train")

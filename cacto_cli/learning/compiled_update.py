@@ -205,16 +205,20 @@ class CompiledUpdate:
         dynamics: TorchFunction,
         running_cost: TorchFunction,
         dt: float,
-        settings: dict[str, Any],
+        *,
+        k_s: float,
+        tau: float,
+        reg_l1: float = 0.0,
+        reg_l2: float = 0.0,
         notice: Callable[[str], None] | None = None,
     ) -> None:
         self.actor, self.critic, self.target_critic = actor, critic, target_critic
         self.actor_optimizer, self.critic_optimizer = actor_optimizer, critic_optimizer
         self.dynamics, self.running_cost, self.dt = dynamics, running_cost, float(dt)
-        self.k_s = float(settings["k_s"])
-        self.tau = float(settings["tau"])
-        self.reg_l1 = float(settings["reg_l1"])
-        self.reg_l2 = float(settings["reg_l2"])
+        self.k_s = float(k_s)
+        self.tau = float(tau)
+        self.reg_l1 = float(reg_l1)
+        self.reg_l2 = float(reg_l2)
         self.actor_adam = _adam_settings(actor_optimizer)
         self.critic_adam = _adam_settings(critic_optimizer)
         self.notice = notice or (lambda _line: None)

@@ -245,7 +245,7 @@ class Actor(nn.Module):
         state_scale: Sequence[float] | np.ndarray | torch.Tensor,
         horizon_time: float,
         hidden: Sequence[int] = (256, 256),
-        output_bound: Sequence[float] | None = None,
+        output_bound: Sequence[float] | np.ndarray | None = None,
         angle_indices: Sequence[int] = (),
     ) -> None:
         super().__init__()

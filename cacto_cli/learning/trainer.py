@@ -13,6 +13,7 @@ import math
 import random
 import signal
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -20,18 +21,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from cacto_cli.config import LoadedConfig
 from cacto_cli.errors import InternalFailure, UserInputError
-from cacto_cli.learning.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
+from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
+from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.rollout import policy_rollout
-from cacto_cli.learning.run_dir import BUFFER_FILE, METRICS_FILE, RESUMABLE_KEYS, MetricsLog
 from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
 from cacto_cli.problem import OptimalControlProblem
-from cacto_cli.storage import capture_rng_states, config_hash, restore_rng_states
+from cacto_cli.run_dir import RunDir
+from cacto_cli.storage import capture_rng_states, restore_rng_states
 from cacto_cli.to.runner import OCPTask, PhaseInterrupted, TOPool
 
 
@@ -60,14 +61,6 @@ class UpdateStats:
     actor_loss: float
 
 
-def run_config_hash(config: dict[str, Any]) -> str:
-    """Hash of the resolved config without the keys a resume may change."""
-    trimmed = copy.deepcopy(config)
-    for section, key in RESUMABLE_KEYS:
-        trimmed.get(section, {}).pop(key, None)
-    return config_hash(trimmed)
-
-
 def select_device(name: str) -> torch.device:
     """cpu | cuda | auto (cuda when available)."""
     if name == "auto":
@@ -77,7 +70,7 @@ def select_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def updates_for_iteration(schedule: list[int], iteration: int) -> int:
+def updates_for_iteration(schedule: Sequence[int], iteration: int) -> int:
     """K_i: the schedule's entry for the iteration; its last value repeats once it runs out."""
     return int(schedule[min(iteration, len(schedule) - 1)])
 
@@ -111,10 +104,12 @@ def add_regularization_gradient(actor: Actor, l1: float, l2: float) -> None:
     """
     with torch.no_grad():
         for parameter in actor.parameters():
+            grad = parameter.grad
+            assert grad is not None, "the actor's gradients are set before the regularization"
             if l1:
-                parameter.grad.add_(torch.sign(parameter), alpha=l1)
+                grad.add_(torch.sign(parameter), alpha=l1)
             if l2:
-                parameter.grad.add_(parameter, alpha=2.0 * l2)
+                grad.add_(parameter, alpha=2.0 * l2)
 
 
 def actor_q_values(
@@ -150,11 +145,16 @@ def update_step(
     actor_optimizer: torch.optim.Optimizer,
     critic_optimizer: torch.optim.Optimizer,
     problem: OptimalControlProblem,
-    settings: dict[str, Any],
+    *,
+    k_s: float,
+    tau: float,
+    reg_l1: float = 0.0,
+    reg_l2: float = 0.0,
 ) -> tuple[UpdateStats, torch.Tensor]:
-    """One CACTO-SL update: critic (TD target + Sobolev term), actor (min Q), soft target update."""
+    """One CACTO-SL update: critic (TD target + ``k_s`` × Sobolev term), actor (min Q, with L1/L2
+    regularization ``reg_l1``, ``reg_l2``), soft target update with rate ``tau``."""
     # Critic: fit the TD(L) target of the target critic and, with k_s > 0, the TO value gradient.
-    loss = critic_loss(critic, target_critic, batch, float(settings["k_s"]), weights)
+    loss = critic_loss(critic, target_critic, batch, float(k_s), weights)
     critic_optimizer.zero_grad(set_to_none=True)
     loss.total.backward()
     critic_optimizer.step()
@@ -167,11 +167,11 @@ def update_step(
     grads = torch.autograd.grad(q_loss, list(actor.parameters()))
     for parameter, grad in zip(actor.parameters(), grads, strict=True):
         parameter.grad = grad
-    add_regularization_gradient(actor, settings["reg_l1"], settings["reg_l2"])
+    add_regularization_gradient(actor, reg_l1, reg_l2)
     actor_optimizer.step()
 
     # Target critic follows slowly.
-    soft_update(target_critic, critic, float(settings["tau"]))
+    soft_update(target_critic, critic, float(tau))
     stats = UpdateStats(
         float(loss.value_loss.detach()), float(loss.gradient_loss.detach()), float(q_loss.detach())
     )
@@ -183,29 +183,29 @@ class StopRequested(Exception):
 
 
 class Trainer:
-    """A training run bound to a run directory."""
+    """A training run bound to a run directory (``seed``: the run's ``training.seed`` by default)."""
 
-    def __init__(self, loaded: LoadedConfig, run_dir: Path, seed: int, reporter: Reporter) -> None:
-        self.loaded = loaded
-        self.config = loaded.data
-        self.run_dir = run_dir
+    def __init__(self, run: RunDir, reporter: Reporter, seed: int | None = None) -> None:
+        self.run = run
+        self.loaded = loaded = run.loaded
         self.reporter = reporter
-        self.settings = self.config["training"]
+        self.settings = run.settings.training
+        self.to_settings = run.settings.to
         self.problem = OptimalControlProblem(loaded.system, loaded.cost)
-        self.device = select_device(self.settings["device"])
-        self.config_hash = run_config_hash(self.config)
-        self.rng = seed_everything(seed)
+        self.device = select_device(self.settings.device)
+        self.config_hash = run.config_hash
+        self.rng = seed_everything(self.settings.seed if seed is None else seed)
         system = loaded.system
         horizon_time = system.horizon * system.dt
-        nets = self.config["networks"]
-        angles = system.angle_indices if nets["embed_angles"] else ()
+        nets = run.settings.networks
+        angles = system.angle_indices if nets.embed_angles else ()
         self.critic = Critic(
             system.n,
             system.state_scale,
             horizon_time,
-            kind=nets["critic_type"],
-            hidden=tuple(nets["critic_hidden"]),
-            omega0=float(nets["omega0"]),
+            kind=nets.critic_type,
+            hidden=nets.critic_hidden,
+            omega0=nets.omega0,
             angle_indices=angles,
         ).to(self.device)
         self.target_critic = copy.deepcopy(self.critic)
@@ -214,29 +214,29 @@ class Trainer:
             system.m,
             system.state_scale,
             horizon_time,
-            hidden=tuple(nets["actor_hidden"]),
-            output_bound=system.control_max if nets["actor_output"] == "tanh" else None,
+            hidden=nets.actor_hidden,
+            output_bound=system.control_max if nets.actor_output == "tanh" else None,
             angle_indices=angles,
         ).to(self.device)
-        self.critic_optimizer = make_optimizer(self.critic, self.settings["lr_critic"])
-        self.actor_optimizer = make_optimizer(self.actor, self.settings["lr_actor"])
+        self.critic_optimizer = make_optimizer(self.critic, self.settings.lr_critic)
+        self.actor_optimizer = make_optimizer(self.actor, self.settings.lr_actor)
         self.buffer = ReplayBuffer(
-            self.settings["buffer_size"],
+            self.settings.buffer_size,
             system.n,
-            prioritized=self.settings["prioritized"],
-            alpha=self.settings["prioritized_alpha"],
-            beta=self.settings["prioritized_beta"],
-            epsilon=self.settings["prioritized_epsilon"],
+            prioritized=self.settings.prioritized,
+            alpha=self.settings.prioritized_alpha,
+            beta=self.settings.prioritized_beta,
+            epsilon=self.settings.prioritized_epsilon,
         )
         self.compiled_update = self.build_compiled_update()
         self.counters = Counters()
-        self.metrics = MetricsLog(run_dir / METRICS_FILE)
+        self.metrics = MetricsLog(run.metrics_path)
         self.stop_signal: int | None = None
         self.block: list[UpdateStats] = []
 
     def build_compiled_update(self) -> CompiledUpdate | None:
         """The compiled network update when ``training.compile`` asks for it (None: eager)."""
-        use, line = compile_decision(self.settings["compile"], self.device)
+        use, line = compile_decision(self.settings.compile, self.device)
         if line:
             self.reporter.line(line)
         if not use:
@@ -255,7 +255,10 @@ class Trainer:
             dynamics,
             running_cost,
             self.loaded.system.dt,
-            self.settings,
+            k_s=self.settings.k_s,
+            tau=self.settings.tau,
+            reg_l1=self.settings.reg_l1,
+            reg_l2=self.settings.reg_l2,
             notice=self.reporter.line,
         )
 
@@ -273,7 +276,10 @@ class Trainer:
                 self.actor_optimizer,
                 self.critic_optimizer,
                 self.problem,
-                self.settings,
+                k_s=self.settings.k_s,
+                tau=self.settings.tau,
+                reg_l1=self.settings.reg_l1,
+                reg_l2=self.settings.reg_l2,
             )
         try:
             losses, td_errors = self.compiled_update(batch, weights)
@@ -286,9 +292,9 @@ class Trainer:
     # -- persistence -----------------------------------------------------------------------------
     def save(self) -> Path:
         """Write buffer.h5 then the checkpoint for the current number of updates (both atomic)."""
-        self.buffer.save(self.run_dir / BUFFER_FILE)
+        self.buffer.save(self.run.buffer_path)
         self.counters.buffer_total_added = self.buffer.total_added
-        path = checkpoint_path(self.run_dir, self.counters.updates)
+        path = self.run.checkpoint_path(self.counters.updates)
         save_checkpoint(
             path,
             actor=self.actor,
@@ -312,24 +318,22 @@ class Trainer:
 
     def restore(self) -> Path:
         """Load the latest checkpoint and buffer of the run directory."""
-        path = latest_checkpoint(self.run_dir)
+        path = self.run.latest_checkpoint()
         if path is None:
-            raise UserInputError(f"{self.run_dir}: no checkpoint to resume from (checkpoints/ is empty)")
+            raise UserInputError(f"{self.run.path}: no checkpoint to resume from (checkpoints/ is empty)")
         checkpoint = load_checkpoint(path)
         if checkpoint.config_hash != self.config_hash:
-            raise UserInputError(
-                f"{path}: written for a different configuration than {self.run_dir}/config.yaml"
-            )
+            raise UserInputError(f"{path}: written for a different configuration than {self.run.config_path}")
         self.actor.load_state_dict(checkpoint.actor.state_dict())
         self.critic.load_state_dict(checkpoint.critic.state_dict())
         self.target_critic.load_state_dict(checkpoint.target_critic.state_dict())
         checkpoint.restore_optimizers(self.actor_optimizer, self.critic_optimizer)
         known = set(asdict(Counters()))
         self.counters = Counters(**{k: v for k, v in checkpoint.counters.items() if k in known})
-        buffer = ReplayBuffer.load(self.run_dir / BUFFER_FILE)
+        buffer = ReplayBuffer.load(self.run.buffer_path)
         if buffer.total_added != self.counters.buffer_total_added:
             raise UserInputError(
-                f"{self.run_dir / BUFFER_FILE}: holds {buffer.total_added} records but {path} expects "
+                f"{self.run.buffer_path}: holds {buffer.total_added} records but {path} expects "
                 f"{self.counters.buffer_total_added}; the buffer was written after that checkpoint"
             )
         self.buffer = buffer
@@ -347,10 +351,10 @@ class Trainer:
         ``full_horizon_fraction`` of the episodes at t = 0 covers it.
         """
         system = self.loaded.system
-        count = self.settings["e_update"]
+        count = self.settings.e_update
         x_init = self.rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
         t0_steps = self.rng.integers(1, system.horizon, size=count)
-        fraction = float(self.settings["full_horizon_fraction"])
+        fraction = self.settings.full_horizon_fraction
         if fraction > 0:  # no extra draw at 0, which is exactly the reference's sampling
             t0_steps[self.rng.random(count) < fraction] = 0
         return x_init, t0_steps
@@ -364,6 +368,7 @@ class Trainer:
         rng_before = copy.deepcopy(self.rng.bit_generator.state)
         x_init, t0_steps = self.sample_problems()
         horizons = system.horizon - t0_steps
+        warm: Sequence[tuple[np.ndarray | None, np.ndarray | None]]
         if self.counters.iteration == 0:
             warm = [(None, None)] * len(x_init)
         else:
@@ -379,7 +384,7 @@ class Trainer:
                 tasks,
                 value_gradients=True,
                 label=f"TO phase {self.counters.iteration + 1}",
-                fallback=self.config["to"]["fallback"] == "naive",
+                fallback=self.to_settings.fallback == "naive",
                 should_stop=lambda: self.stop_signal is not None,
             )
         except PhaseInterrupted:
@@ -403,8 +408,8 @@ class Trainer:
                     result.value_gradient,
                     task.t0_step,
                     system.dt,
-                    self.settings["td_steps"],
-                    monte_carlo=self.settings["monte_carlo"],
+                    self.settings.td_steps,
+                    monte_carlo=self.settings.monte_carlo,
                 )
             )
         if records:
@@ -430,8 +435,8 @@ class Trainer:
     def run_updates(self, count: int) -> float:
         """The update phase of the current iteration, from wherever it stopped, to ``count`` updates."""
         started = time.perf_counter()
-        batch_size = self.settings["batch_size"]
-        checkpoint_every = self.settings["checkpoint_every"]
+        batch_size = self.settings.batch_size
+        checkpoint_every = self.settings.checkpoint_every
         remaining = count - self.counters.updates_in_iteration
         with self.reporter.updates(f"updates {self.counters.iteration + 1}", remaining) as advance:
             while self.counters.updates_in_iteration < count:
@@ -449,7 +454,7 @@ class Trainer:
                 if not all(math.isfinite(v) for v in asdict(stats).values()):
                     raise InternalFailure(
                         f"non-finite loss at update {self.counters.updates + 1} ({asdict(stats)}); "
-                        f"the last good checkpoint is in {self.run_dir / 'checkpoints'}"
+                        f"the last good checkpoint is in {self.run.checkpoint_dir}"
                     )
                 if self.buffer.prioritized:
                     self.buffer.update_priorities(indices, td_errors.cpu().numpy())
@@ -481,7 +486,7 @@ class Trainer:
         record: dict[str, Any] = {"type": "iteration", "iteration": self.counters.iteration + 1}
         if not self.counters.to_done:
             record.update(self.run_to_phase(pool))
-        k_i = updates_for_iteration(self.settings["updates_per_iteration"], self.counters.iteration)
+        k_i = updates_for_iteration(self.settings.updates_per_iteration, self.counters.iteration)
         record["seconds_updates"] = self.run_updates(k_i)
         update_seconds = record["seconds_updates"]
         compile_seconds = self.compiled_update.take_compile_seconds() if self.compiled_update else 0.0
@@ -505,7 +510,7 @@ class Trainer:
 
     def finished(self) -> bool:
         """True once the number of updates reached max_updates."""
-        return self.counters.updates >= self.settings["max_updates"]
+        return self.counters.updates >= self.settings.max_updates
 
 
 @dataclass
@@ -523,18 +528,16 @@ class TrainOutcome:
 
 
 def train(
-    loaded: LoadedConfig,
-    run_dir: Path,
-    seed: int,
+    run: RunDir,
     workers: int,
     resume: bool,
     max_iterations: int | None = None,
     reporter: Reporter | None = None,
 ) -> TrainOutcome:
-    """Run (or continue) training in ``run_dir`` until max_updates, a signal or ``max_iterations``."""
+    """Run (or continue) training in ``run`` until max_updates, a signal or ``max_iterations``."""
     reporter = reporter or Reporter()
     torch.set_num_threads(1)  # small networks: threads cost more than they give, and TO uses the cores
-    trainer = Trainer(loaded, run_dir, seed, reporter)
+    trainer = Trainer(run, reporter)
     if resume:
         restored = trainer.restore()
         reporter.line(f"resumed from {restored} (update {trainer.counters.updates})")
@@ -551,14 +554,14 @@ def train(
     iterations = 0
     last_checkpoint: Path | None = None
     try:
-        with TOPool(loaded.problem_spec, workers) as pool:
+        with TOPool(run.loaded.problem_spec, workers) as pool:
             while not trainer.finished() and (max_iterations is None or iterations < max_iterations):
                 if trainer.stop_signal is not None:
                     raise StopRequested
                 record = trainer.run_iteration(pool)
                 reporter.iteration_row(record)
                 iterations += 1
-                last_checkpoint = checkpoint_path(run_dir, trainer.counters.updates)
+                last_checkpoint = run.checkpoint_path(trainer.counters.updates)
     except StopRequested:
         last_checkpoint = trainer.save()
     finally:
@@ -566,7 +569,7 @@ def train(
             signal.signal(sig, handler)
     c = trainer.counters
     return TrainOutcome(
-        run_dir,
+        run.path,
         iterations,
         c.updates,
         c.to_episodes,
