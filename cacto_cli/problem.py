@@ -17,7 +17,7 @@ import numpy as np
 from cacto_cli.contracts import Cost, System
 
 if TYPE_CHECKING:
-    from cacto_cli.learning.casadi_torch import TorchFunction
+    from cacto_cli.casadi_torch import TorchFunction
 
 # Functions that torch_function translates, with the inputs each takes: "x" states, "u" controls.
 TRANSLATED_INPUTS = {"dynamics": ("x", "u"), "running_cost": ("x", "u"), "terminal_cost": ("x",)}
@@ -87,7 +87,7 @@ class OptimalControlProblem:
         return self._maps[key]
 
     def torch_function(self, name: str) -> TorchFunction | None:
-        """``getattr(self, name)`` as a batched torch function (see ``cacto_cli.learning.casadi_torch``).
+        """``getattr(self, name)`` as a batched torch function (see ``cacto_cli.casadi_torch``).
 
         Translated once and checked against CasADi on random states of the sampling box and controls
         up to 1.5·u_max. None when that fails (the reason goes to ``self.untranslated[name]`` and,
@@ -96,7 +96,7 @@ class OptimalControlProblem:
         if name not in TRANSLATED_INPUTS:
             raise ValueError(f"no torch translation for {name!r}; one of {', '.join(TRANSLATED_INPUTS)}")
         if name not in self._torch:
-            from cacto_cli.learning.casadi_torch import UntranslatableFunction, self_check, translate
+            from cacto_cli.casadi_torch import UntranslatableFunction, self_check, translate
 
             function = getattr(self, name)
             try:

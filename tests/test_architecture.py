@@ -203,6 +203,7 @@ LAYERS = {
     "cacto_cli.plugins": 1,
     "cacto_cli.building": 1,
     "cacto_cli.config": 1,
+    "cacto_cli.casadi_torch": 1,
     "cacto_cli.problem": 1,
     # 2: engines: trajectory optimization, networks and their data
     "cacto_cli.to": 2,

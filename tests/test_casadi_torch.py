@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 import torch
 
+from cacto_cli.casadi_torch import UntranslatableFunction, translate
 from cacto_cli.contracts import Cost, System, validate_cost, validate_system
 from cacto_cli.errors import UserInputError
-from cacto_cli.learning.casadi_torch import UntranslatableFunction, translate
 from cacto_cli.learning.networks import Actor
 from cacto_cli.learning.rollout import policy_rollout, rollout_dynamics
 from cacto_cli.plugins import get_registry

@@ -24,7 +24,7 @@ from typer.testing import CliRunner
 
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
-from cacto_cli.config import load_config
+from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.learning import compiled_update as compiled_module
 from cacto_cli.learning import trainer as trainer_module
 from cacto_cli.learning.checkpoint import load_checkpoint
@@ -32,6 +32,7 @@ from cacto_cli.learning.compiled_update import compile_decision
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.trainer import Trainer
+from cacto_cli.run_dir import RunDir
 
 TOY = Path("plugins/single_integrator_1d.yaml")
 QUIET = Reporter(quiet=True)
@@ -49,13 +50,18 @@ def recording_reporter() -> tuple[Reporter, io.StringIO]:
     return Reporter(console=Console(file=text, width=200, force_terminal=False)), text
 
 
+def new_trainer(loaded: LoadedConfig, path: Path, seed: int, reporter: Reporter) -> Trainer:
+    """A trainer on a new run directory at ``path``."""
+    return Trainer(RunDir.create(path, loaded.settings, loaded), reporter, seed=seed)
+
+
 def random_batches(
     trainer: Trainer, count: int, seed: int
 ) -> list[tuple[dict[str, torch.Tensor], torch.Tensor]]:
     """Batches shaped like the replay buffer's (float32 states, bool flags) with prioritized weights."""
     rng = np.random.default_rng(seed)
     system = trainer.loaded.system
-    size = trainer.settings["batch_size"]
+    size = trainer.settings.batch_size
     out = []
     for _ in range(count):
         x = rng.uniform(system.sampling_low, system.sampling_high, size=(size, system.n))
@@ -83,8 +89,8 @@ def relative_deviation(a: torch.Tensor, b: torch.Tensor) -> float:
 
 @needs_compiler
 def test_compiled_update_agrees_with_the_eager_update_over_30_steps(tmp_path: Path) -> None:
-    eager = Trainer(load_config(TOY, EAGER), tmp_path / "eager", 4, QUIET)
-    compiled = Trainer(load_config(TOY, COMPILED), tmp_path / "compiled", 4, QUIET)
+    eager = new_trainer(load_config(TOY, EAGER), tmp_path / "eager", 4, QUIET)
+    compiled = new_trainer(load_config(TOY, COMPILED), tmp_path / "compiled", 4, QUIET)
     assert eager.compiled_update is None and compiled.compiled_update is not None
     for a, b in zip(eager.critic.parameters(), compiled.critic.parameters(), strict=True):
         assert torch.equal(a, b)  # the same seed: the same starting point
@@ -140,7 +146,7 @@ def test_compiled_run_resumes_bit_identically(tmp_path: Path, monkeypatch: pytes
     def save_and_snapshot(self: Trainer) -> Path:
         path = real_save(self)
         if self.counters.updates == 30 and not killed.exists():
-            shutil.copytree(self.run_dir, killed)
+            shutil.copytree(self.run.path, killed)
         return path
 
     monkeypatch.setattr(trainer_module.Trainer, "save", save_and_snapshot)
@@ -199,7 +205,9 @@ def test_auto_without_a_compiler_or_on_cuda_runs_eager(
     assert compile_decision("auto", torch.device("cuda"))[0] is False
     no_compiler(monkeypatch)
     reporter, printed = recording_reporter()
-    trainer = Trainer(load_config(TOY, [*TINY_TOY, "training.compile=auto"]), tmp_path / "run", 0, reporter)
+    trainer = new_trainer(
+        load_config(TOY, [*TINY_TOY, "training.compile=auto"]), tmp_path / "run", 0, reporter
+    )
     assert trainer.compiled_update is None
     assert (
         "training.compile: auto, off: no C++ compiler found (test); the eager update runs"
@@ -217,7 +225,7 @@ def test_untranslatable_dynamics_keep_the_eager_update(
     dynamics = ca.Function("f", [x, u], [loaded.system.dynamics(x, passthrough(u))], ["x", "u"], ["x_next"])
     patched = dataclasses.replace(loaded, system=dataclasses.replace(loaded.system, dynamics=dynamics))
     reporter, printed = recording_reporter()
-    trainer = Trainer(patched, tmp_path / "run", 0, reporter)
+    trainer = new_trainer(patched, tmp_path / "run", 0, reporter)
     assert trainer.compiled_update is None
     assert "training.compile: the eager update runs" in printed.getvalue()
     assert "OP_CALL" in trainer.problem.untranslated["dynamics"]
@@ -238,8 +246,8 @@ def test_a_failed_compilation_falls_back_to_the_eager_update(
 ) -> None:
     monkeypatch.setattr(compiled_module, "find_cpp_compiler", lambda: ("g++", "C++ compiler g++"))
     reporter, printed = recording_reporter()
-    trainer = Trainer(load_config(TOY, COMPILED), tmp_path / "run", 2, reporter)
-    reference = Trainer(load_config(TOY, EAGER), tmp_path / "eager", 2, QUIET)
+    trainer = new_trainer(load_config(TOY, COMPILED), tmp_path / "run", 2, reporter)
+    reference = new_trainer(load_config(TOY, EAGER), tmp_path / "eager", 2, QUIET)
 
     def broken(*_args: object) -> None:
         raise RuntimeError("C++ compile error\nmore detail")

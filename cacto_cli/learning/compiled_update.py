@@ -21,14 +21,14 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from cacto_cli.casadi_torch import TorchFunction
 from cacto_cli.errors import UserInputError
-from cacto_cli.learning.casadi_torch import TorchFunction
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.targets import RECORD_FIELDS, critic_loss, soft_update
 
@@ -43,7 +43,7 @@ __all__ = [
 ]
 
 CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"
-COMPILE_OPTIONS = {"cpp_wrapper": True}
+COMPILE_OPTIONS: dict[str, str | int | bool | Callable[..., Any]] = {"cpp_wrapper": True}
 
 
 class CompilationFailed(Exception):
@@ -169,7 +169,7 @@ def _adam_settings(optimizer: torch.optim.Optimizer) -> tuple[float, float, floa
 
 
 def _adam_step(
-    parameters: list[torch.Tensor],
+    parameters: Sequence[torch.Tensor],
     gradients: list[torch.Tensor] | tuple[torch.Tensor, ...],
     state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
     settings: tuple[float, float, float, float],

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from cacto_cli.learning.casadi_torch import TorchFunction
+from cacto_cli.casadi_torch import TorchFunction
 from cacto_cli.learning.networks import Actor
 from cacto_cli.problem import OptimalControlProblem
 

@@ -63,17 +63,21 @@ def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
     from cacto_cli.config import load_config
     from cacto_cli.learning.reporting import Reporter
     from cacto_cli.learning.trainer import Trainer
+    from cacto_cli.run_dir import RunDir
 
     quiet = Reporter(quiet=True)
     base = Path(tempfile.mkdtemp(prefix="cacto-bench-"))
-    eager = Trainer(load_config(config, ["training.compile=false"]), base / "eager", 0, quiet)
-    compiled = Trainer(load_config(config, ["training.compile=true"]), base / "compiled", 0, quiet)
+    trainers = []
+    for name, setting in (("eager", "false"), ("compiled", "true")):
+        loaded = load_config(config, [f"training.compile={setting}"])
+        trainers.append(Trainer(RunDir.create(base / name, loaded.settings, loaded), quiet, seed=0))
+    eager, compiled = trainers
     batches = random_batches(eager, 64, seed=1)
     weights = None
-    nets = eager.config["networks"]
+    nets = eager.run.settings.networks
     print(
-        f"\n{config.name}: batch {eager.settings['batch_size']}, critic {nets['critic_hidden']}"
-        f" ({nets['critic_type']}), actor {nets['actor_hidden']}, k_s {eager.settings['k_s']}"
+        f"\n{config.name}: batch {eager.settings.batch_size}, critic {list(nets.critic_hidden)}"
+        f" ({nets.critic_type}), actor {list(nets.actor_hidden)}, k_s {eager.settings.k_s}"
     )
     losses_e, losses_c = [], []
     for k in range(30):
@@ -143,7 +147,7 @@ def random_batches(trainer, count: int, seed: int) -> list:
 
     rng = np.random.default_rng(seed)
     system = trainer.loaded.system
-    size = trainer.settings["batch_size"]
+    size = trainer.settings.batch_size
     out = []
     for _ in range(count):
         x = rng.uniform(system.sampling_low, system.sampling_high, size=(size, system.n))
@@ -202,7 +206,7 @@ def eager_phases(trainer, batches, steps: int) -> None:
         marks.append(time.perf_counter())
         diff = logsym(batch["value_gradient"]) - logsym(state_grad)
         td = target_values - values
-        loss = torch.mean(td * td) + float(settings["k_s"]) * torch.mean(diff * diff)
+        loss = torch.mean(td * td) + settings.k_s * torch.mean(diff * diff)
         trainer.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         marks.append(time.perf_counter())
@@ -234,7 +238,7 @@ def eager_phases(trainer, batches, steps: int) -> None:
             parameter.grad = grad
         trainer.actor_optimizer.step()
         marks.append(time.perf_counter())
-        soft_update(target, critic, float(settings["tau"]))
+        soft_update(target, critic, settings.tau)
         marks.append(time.perf_counter())
         totals += np.diff(marks)
     per_update = 1000 * totals / steps
