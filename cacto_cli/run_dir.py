@@ -16,7 +16,14 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cacto_cli.config import LoadedConfig, dump_config, load_resolved, read_yaml, resolve_settings
+from cacto_cli.config import (
+    LoadedConfig,
+    apply_overrides,
+    dump_config,
+    load_resolved,
+    read_yaml,
+    resolve_settings,
+)
 from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
 from cacto_cli.settings import RESUMABLE_KEYS, Settings
 
@@ -101,6 +108,22 @@ class RunDir:
         self.settings = settings
         self.resolved = settings.to_dict()
         dump_config(self.resolved, self.config_path)
+
+    def use_executor(self, overrides: list[str]) -> None:
+        """Run this invocation's TO elsewhere: ``executor.*`` overrides (``--set``) applied in memory,
+        never stored; any other key is refused, a run's configuration being fixed."""
+        for text in overrides:
+            key = text.split("=", 1)[0].strip()
+            if not key.startswith("executor."):
+                raise UserInputError(
+                    "--set applies to a CONFIG; a run directory's configuration is fixed except where "
+                    f"TO runs (executor.*), got {key}"
+                )
+        if not overrides:
+            return
+        self.settings = resolve_settings(apply_overrides(self.resolved, overrides), str(self.config_path))
+        self.resolved = self.settings.to_dict()
+        self.__dict__.pop("loaded", None)  # the cached_property's slot: rebuilt with these settings
 
     # -- what it holds -----------------------------------------------------------------------------
     @property

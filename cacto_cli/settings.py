@@ -157,9 +157,25 @@ class NetworkSettings:
 
 @dataclass(frozen=True)
 class ExecutorSettings:
-    """``executor:``: where TO runs."""
+    """``executor:``: where TO runs (worker processes here, or Ray actors on a cluster)."""
 
-    workers: int = setting(2, "TO worker processes", POSITIVE)
+    kind: Literal["local", "ray"] = setting(
+        "local",
+        "`local`: worker processes on this machine; `ray`: actors on a Ray cluster (the `ray` extra), "
+        "see [TO on a cluster](#to-on-a-cluster)",
+    )
+    workers: int = setting(
+        2,
+        "TO workers (processes, or Ray actors); 0: one per CPU (of the Ray cluster with `ray`)",
+        NON_NEGATIVE,
+    )
+    address: str = setting(
+        "",
+        "the Ray cluster: `auto` (the one `ray start` began on this machine), `ray://host:10001`, or "
+        "empty for a Ray started inside the command",
+        shown='""',
+    )
+    chunk: int = setting(1, "`ray`: problems sent to an actor in one call", POSITIVE)
 
 
 @dataclass(frozen=True)
@@ -206,7 +222,10 @@ RESUMABLE_KEYS = (
     ("training", "max_updates"),
     ("training", "device"),
     ("training", "compile"),
+    ("executor", "kind"),
     ("executor", "workers"),
+    ("executor", "address"),
+    ("executor", "chunk"),
     ("to", "max_seconds"),
     ("to", "solver_cache_mb"),
     ("to", "fallback"),
@@ -262,8 +281,9 @@ def check_workers(workers: int) -> int:
 
 
 def resolve_workers(executor: ExecutorSettings, workers: int | None = None) -> int:
-    """``workers`` when given, else ``executor.workers``; checked by :func:`check_workers`."""
-    return check_workers(executor.workers if workers is None else workers)
+    """``workers`` when given (checked by :func:`check_workers`), else ``executor.workers``; 0 means
+    one per CPU, which the executor resolves when it starts."""
+    return executor.workers if workers is None else check_workers(workers)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -276,7 +296,7 @@ class FieldSpec:
 
     section: str
     name: str
-    kind: str  # "float" | "int" | "bool" | "choice" | "int_list" | "mapping"
+    kind: str  # "float" | "int" | "bool" | "str" | "choice" | "int_list" | "mapping"
     default: Any  # in the stored form (lists, not tuples)
     help: str
     rule: Rule | None = None
@@ -302,6 +322,8 @@ class FieldSpec:
             return "true, false"
         if self.kind == "mapping":
             return "named regions, see below"
+        if self.kind == "str":
+            return "a string"
         return self.rule.display if self.rule is not None else ""
 
     @property
@@ -334,6 +356,7 @@ _TYPE_NAMES = {
     "float": "a number",
     "int": "an integer",
     "bool": "true or false",
+    "str": "a string",
     "choice": "a string",
     "int_list": "a list",
     "mapping": "a mapping",
@@ -345,7 +368,7 @@ def _type_ok(value: Any, kind: str) -> bool:
         return False
     if kind == "float":
         return isinstance(value, (int, float)) and math.isfinite(value)
-    expected = {"int": int, "bool": bool, "choice": str, "int_list": list, "mapping": dict}[kind]
+    expected = {"int": int, "bool": bool, "str": str, "choice": str, "int_list": list, "mapping": dict}[kind]
     return isinstance(value, expected)
 
 
@@ -366,6 +389,8 @@ def _kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
         return "bool", ()
     if annotation is int:
         return "int", ()
+    if annotation is str:
+        return "str", ()
     if origin is tuple:
         return "int_list", ()
     if origin in (Mapping, dict) or annotation is dict:

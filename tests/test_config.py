@@ -231,7 +231,7 @@ BAD_CASES = {
     "wrong-type-int-plugin": ("system:\n  horizon: 1.5\n", ["system.horizon", "integer"]),
     "wrong-type-section": ("to: 3\n", ["to", "mapping"]),
     "out-of-range": ("training:\n  tau: 2\n", ["training.tau", "(0, 1]"]),
-    "out-of-range-int": ("executor:\n  workers: 0\n", ["executor.workers", "> 0"]),
+    "out-of-range-int": ("executor:\n  workers: -1\n", ["executor.workers", ">= 0"]),
     "out-of-range-fraction": (
         "training:\n  full_horizon_fraction: 1.5\n",
         ["training.full_horizon_fraction", "[0, 1]"],

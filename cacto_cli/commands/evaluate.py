@@ -21,12 +21,18 @@ if TYPE_CHECKING:
 
 
 def _evaluate(
-    run_dir: Path, checkpoint: str, x0: list[str], workers: int | None, out: Path | None
+    run_dir: Path,
+    checkpoint: str,
+    x0: list[str],
+    workers: int | None,
+    out: Path | None,
+    overrides: list[str] | None = None,
 ) -> EvaluateOutcome:
     """Open the run, parse ``--x0`` against its states and evaluate (torch loads only here)."""
     from cacto_cli.evaluation.evaluate import evaluate_run
 
     run = RunDir.open(run_dir)
+    run.use_executor(list(overrides or []))
     names = tuple(run.loaded.system.state_names) if x0 else ()
     states = [parse_state(text, names) for text in x0] if x0 else None
     return evaluate_run(run, checkpoint, states, workers, out)
@@ -69,6 +75,9 @@ def evaluate_command(
     workers: int | None = typer.Option(
         None, "--workers", help="TO worker processes (default: executor.workers)."
     ),
+    overrides: list[str] = typer.Option(
+        None, "--set", help="Where TO runs: executor.KEY=VALUE (repeatable), e.g. executor.kind=ray."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the results and file paths as JSON."),
     out: Path | None = typer.Option(
         None, "--out", help="Output directory (default RUN_DIR/eval/<checkpoint>/evaluate/)."
@@ -87,7 +96,7 @@ def evaluate_command(
     the DDP V_x(0)), policy.png (π(x, 0)) and toy.csv over a fine x grid.
     """
     set_verbose(verbose)
-    outcome = run_command(_evaluate, run_dir, checkpoint, list(x0 or []), workers, out)
+    outcome = run_command(_evaluate, run_dir, checkpoint, list(x0 or []), workers, out, list(overrides or []))
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))
         return

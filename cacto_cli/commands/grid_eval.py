@@ -119,9 +119,10 @@ def grid_eval_targets(
             raise UserInputError("--compare uses every checkpoint of each run; drop --checkpoint")
         if warm_start == "naive":
             raise UserInputError("--compare compares policies; --warm-start naive has no learning curve")
-        if overrides:
-            raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
         groups = _compare_groups(targets, labels)
+        for members in groups.values():
+            for member in members:
+                member.use_executor(list(overrides or []))
         first = next(iter(groups.values()))[0]
         fixed = parse_fix(fix, tuple(first.loaded.system.state_names)) if fix else {}
         return compare_runs(groups, GridSpec(region, mesh, fixed), workers, out_dir, progress)
@@ -137,9 +138,8 @@ def grid_eval_targets(
         return grid_eval_from_config(
             path, region, warm_start or "naive", mesh, fix, workers, overrides, out_dir, progress
         )
-    if overrides:
-        raise UserInputError("--set applies to a CONFIG; a run directory's configuration is fixed")
     run = RunDir.open(path)
+    run.use_executor(list(overrides or []))
     grid = GridSpec(region, mesh, parse_fix(fix, tuple(run.loaded.system.state_names)))
     if all_checkpoints:
         if checkpoint is not None:
@@ -263,7 +263,7 @@ def grid_eval_command(
         None, "--workers", help="TO worker processes (default: executor.workers)."
     ),
     overrides: list[str] = typer.Option(
-        None, "--set", help="Override a key of a CONFIG: KEY=VALUE (repeatable)."
+        None, "--set", help="Override a key of a CONFIG (of a run: executor.* only): KEY=VALUE."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary and file paths as JSON."),
     out: Path | None = typer.Option(

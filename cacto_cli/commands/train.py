@@ -14,6 +14,7 @@ from cacto_cli.errors import RunDirExistsError, UserInputError
 from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import RESUMABLE_KEYS, check_workers, resolve_workers
+from cacto_cli.to.executor import check_executor
 
 if TYPE_CHECKING:
     from cacto_cli.learning.reporting import Reporter
@@ -56,6 +57,7 @@ def start_training(
                 allowed = ", ".join(sorted(RESUME_OVERRIDABLE))
                 raise UserInputError(f"--set {key}: cannot change when resuming (allowed: {allowed})")
         settings = resolve_settings(apply_overrides(run.resolved, overrides), str(run.config_path))
+        check_executor(settings.executor, str(run.config_path))
         # Refused before the stored config is rewritten: cuda without a GPU, compile without a compiler.
         compile_decision(settings.training.compile, select_device(settings.training.device))
         if overrides:
@@ -76,6 +78,7 @@ def start_training(
                 raise UserInputError(f"{source}: training: expected a mapping")
             data["training"]["seed"] = seed
         settings = resolve_settings(data, source)
+        check_executor(settings.executor, source)
         loaded = build_problem_parts(settings, source)  # a plugin option error before anything is written
         target = run_dir or RunDir.default_path(config, settings.training.seed)
         # Refused before anything is written: cuda without a GPU, compile without a C++ compiler.

@@ -63,7 +63,8 @@ def learning_curve(
     grid.check(loaded, str(run.path))
     found = run.require_checkpoints()
     points: list[CurvePoint] = []
-    with LazyPool(loaded.problem_spec, resolve_workers(loaded.settings.executor, workers), progress) as pool:
+    executor = loaded.settings.executor
+    with LazyPool(loaded.problem_spec, executor, resolve_workers(executor, workers), progress) as pool:
         naive, naive_cached = naive_grid(run, grid, pool)
         points.append(CurvePoint("naive", 0, 0, 0, "naive", naive.summary, None, naive_cached))
         for _updates, path in found:

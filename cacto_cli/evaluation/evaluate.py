@@ -32,7 +32,8 @@ from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import resolve_workers
 from cacto_cli.to.engine import SolveResult
-from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.executor import Executor, make_executor
+from cacto_cli.to.runner import OCPTask
 
 TOY_GRID_POINTS = 101
 
@@ -105,7 +106,7 @@ def _initial_states(x0: Sequence[np.ndarray] | None, system: System) -> np.ndarr
 
 
 def _solve_pair(
-    pool: TOPool, states: np.ndarray, warm: PolicyWarmStart, horizon: int, label: str, with_vx: bool
+    pool: Executor, states: np.ndarray, warm: PolicyWarmStart, horizon: int, label: str, with_vx: bool
 ) -> tuple[list[SolveResult], list[SolveResult]]:
     rollout_states, rollout_controls = warm(states)
     policy_tasks = [
@@ -134,7 +135,7 @@ def _u0(results: Sequence[SolveResult]) -> np.ndarray:
 def toy_figures(
     outcome: EvaluateOutcome,
     loaded: LoadedConfig,
-    pool: TOPool,
+    pool: Executor,
     warm: PolicyWarmStart,
     points: int = TOY_GRID_POINTS,
 ) -> dict[str, Path]:
@@ -226,7 +227,7 @@ def evaluate_run(
     problem = OptimalControlProblem(system, loaded.cost)
     horizon = system.horizon
     warm = PolicyWarmStart(chosen.actor, problem, 0, horizon)
-    with TOPool(loaded.problem_spec, count, progress=progress) as pool:
+    with make_executor(loaded.problem_spec, loaded.settings.executor, count, progress) as pool:
         policy, naive = _solve_pair(pool, states, warm, horizon, "evaluate", with_vx=False)
         assert warm.states is not None and warm.controls is not None
         rollout_states, costs = warm.states, rollout_costs(problem, warm.states, warm.controls)

@@ -20,7 +20,8 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import Region, System
 from cacto_cli.errors import InternalFailure, InvalidArgument, RegionError, UserInputError
 from cacto_cli.evaluation.results import GridResult, summarize
-from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.executor import Executor, make_executor
+from cacto_cli.to.runner import OCPTask
 
 WarmStartFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 WarmStart = Literal["naive", "policy", "both"]
@@ -89,12 +90,13 @@ def evaluate_grid(
     workers: int = 1,
     warm_start_label: str | None = None,
     progress: str = "auto",
-    pool: TOPool | None = None,
+    pool: Executor | None = None,
 ) -> GridResult:
     """Solve TO from every point of the grid (full horizon from the region's t0).
 
-    ``pool``: an open TOPool of this configuration to reuse (e.g. across checkpoints); by default one
-    is started for this call. ``solutions`` of the result keeps each point's (states, controls).
+    ``pool``: an open executor of this configuration to reuse (e.g. across checkpoints); by default
+    the one ``executor.kind`` names is started for this call, with ``workers`` (0: one per CPU).
+    ``solutions`` of the result keeps each point's (states, controls).
     """
     region = grid.check(loaded)
     fix = dict(grid.fix)
@@ -120,9 +122,14 @@ def evaluate_grid(
         ]
         label = warm_start_label or "custom"
     start = time.perf_counter()
-    owned = TOPool(loaded.problem_spec, workers, progress=progress) if pool is None else nullcontext(pool)
+    owned = (
+        make_executor(loaded.problem_spec, loaded.settings.executor, workers, progress)
+        if pool is None
+        else nullcontext(pool)
+    )
     with owned as active:
         results = active.solve_all(tasks, value_gradients=False, label=f"grid {grid.region} ({label})")
+        workers = active.workers
     wall = time.perf_counter() - start
     costs = np.array([r.total_cost for r in results], dtype=float)
     successes = np.array([r.success for r in results], dtype=bool)

@@ -27,25 +27,30 @@ from cacto_cli.files import ensure_dir
 from cacto_cli.learning.checkpoint import PolicyCheckpoint
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
-from cacto_cli.settings import ProblemSpec, resolve_workers
-from cacto_cli.to.runner import TOPool
+from cacto_cli.settings import ExecutorSettings, ProblemSpec, resolve_workers
+from cacto_cli.to.executor import Executor, make_executor
 
 
 class LazyPool:
-    """A TOPool of one problem, started on first use only (a fully cached call starts none)."""
+    """The executor of one problem (``executor.kind``), started on first use only (a fully cached
+    call starts none)."""
 
-    def __init__(self, spec: ProblemSpec, workers: int, progress: str = "auto") -> None:
+    def __init__(
+        self, spec: ProblemSpec, executor: ExecutorSettings, workers: int, progress: str = "auto"
+    ) -> None:
         self.spec = spec
+        self.executor = executor
         self.workers = int(workers)
         self.progress = progress
-        self._pool: TOPool | None = None
+        self._pool: Executor | None = None
 
-    def get(self) -> TOPool:
+    def get(self) -> Executor:
         """The open pool (started now if needed)."""
         if self._pool is None:
-            pool = TOPool(self.spec, self.workers, progress=self.progress)
+            pool = make_executor(self.spec, self.executor, self.workers, self.progress)
             pool.__enter__()
             self._pool = pool
+            self.workers = pool.workers
         return self._pool
 
     def close(self, terminate: bool = False) -> None:
@@ -187,7 +192,7 @@ def grid_eval_run(
     naive: GridResult | None = None
     naive_cached = False
     policy: PolicyGrid | None = None
-    with LazyPool(loaded.problem_spec, count, progress) as pool:
+    with LazyPool(loaded.problem_spec, loaded.settings.executor, count, progress) as pool:
         if warm_start in ("naive", "both"):
             naive, naive_cached = naive_grid(run, grid, pool)
         if chosen is not None:

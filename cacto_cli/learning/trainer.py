@@ -33,7 +33,8 @@ from cacto_cli.learning.targets import critic_loss, soft_update, transition_reco
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states, restore_rng_states
-from cacto_cli.to.runner import OCPTask, PhaseInterrupted, TOPool
+from cacto_cli.to.executor import Executor, make_executor
+from cacto_cli.to.runner import OCPTask, PhaseInterrupted, WorkersLost
 
 
 @dataclass
@@ -359,7 +360,7 @@ class Trainer:
             t0_steps[self.rng.random(count) < fraction] = 0
         return x_init, t0_steps
 
-    def run_to_phase(self, pool: TOPool) -> dict[str, Any]:
+    def run_to_phase(self, pool: Executor) -> dict[str, Any]:
         """TO phase: warm starts, solves (failed warm starts solved again from the naive one), value
         gradients, buffer records. A stop request ends the phase at once and leaves the run as it was
         before the phase (its initial states are drawn again on resume)."""
@@ -390,6 +391,9 @@ class Trainer:
         except PhaseInterrupted:
             self.rng.bit_generator.state = rng_before
             raise StopRequested from None
+        except WorkersLost:
+            self.rng.bit_generator.state = rng_before  # the phase is redone on resume
+            raise
         solve_time = time.perf_counter() - solve_started
         phase = pool.last_phase
         records = []
@@ -481,7 +485,7 @@ class Trainer:
         self.block = []
         return out
 
-    def run_iteration(self, pool: TOPool) -> dict[str, Any]:
+    def run_iteration(self, pool: Executor) -> dict[str, Any]:
         """One CACTO-SL iteration: TO phase (unless already done), update phase, end checkpoint."""
         record: dict[str, Any] = {"type": "iteration", "iteration": self.counters.iteration + 1}
         if not self.counters.to_done:
@@ -554,7 +558,7 @@ def train(
     iterations = 0
     last_checkpoint: Path | None = None
     try:
-        with TOPool(run.loaded.problem_spec, workers) as pool:
+        with make_executor(run.loaded.problem_spec, run.settings.executor, workers) as pool:
             while not trainer.finished() and (max_iterations is None or iterations < max_iterations):
                 if trainer.stop_signal is not None:
                     raise StopRequested
@@ -564,6 +568,11 @@ def train(
                 last_checkpoint = run.checkpoint_path(trainer.counters.updates)
     except StopRequested:
         last_checkpoint = trainer.save()
+    except WorkersLost as exc:
+        saved = trainer.save()
+        raise InternalFailure(
+            f"{exc}; checkpoint {saved}; resume with: cacto train --resume {run.path}"
+        ) from None
     finally:
         for sig, handler in previous_handlers.items():
             signal.signal(sig, handler)

@@ -92,6 +92,11 @@ class PhaseInterrupted(Exception):
     """``should_stop`` asked to end a phase; its workers were killed and its results dropped."""
 
 
+class WorkersLost(InternalFailure):
+    """The workers of a phase are gone (killed, out of memory, their nodes lost) and no replacement
+    can take over: the phase cannot finish; training writes a checkpoint and says how to resume."""
+
+
 @dataclass
 class PhaseStats:
     """What happened in one :meth:`TOPool.solve_all` call besides the results themselves."""
@@ -299,6 +304,116 @@ class _Job:
     deaths: int = 0  # how often a worker died while solving it
 
 
+class PhaseBook:
+    """What one phase keeps whatever the executor: the queue, the results by input index, the counts,
+    the solvers' output; :meth:`finish` takes a job's result (a failed warm start may queue its
+    fallback) and advances ``bar``."""
+
+    def __init__(self, tasks: Sequence[OCPTask], fallback: bool, bar: PhaseProgress) -> None:
+        self.tasks = tasks
+        self.fallback = fallback
+        self.bar = bar
+        self.stats = PhaseStats(problems=len(tasks))
+        self.results: list[SolveResult | None] = [None] * len(tasks)
+        self.pending: deque[_Job] = deque(_Job(i, task) for i, task in enumerate(tasks))
+        self.outputs: list[tuple[int, str]] = []
+
+    @property
+    def done(self) -> bool:
+        """Every task has its result."""
+        return self.stats.solved + self.stats.failed >= self.stats.problems
+
+    @property
+    def stopped_text(self) -> str:
+        """The phase line of a phase that ended early."""
+        return f"stopped after {self.stats.solved + self.stats.failed} of {self.stats.problems} problems"
+
+    def finish(self, job: _Job, result: SolveResult) -> None:
+        """Record a job's result (or queue its fallback from the naive warm start)."""
+        stats = self.stats
+        if result.status == TIMEOUT_STATUS:
+            stats.timeouts += 1
+        if result.diverged_warm_start:
+            stats.diverged_warm_starts += 1
+        if result.solver_output.strip():
+            stats.with_solver_output += 1
+            self.outputs.append((job.index, result.solver_output))
+        if result.diagnosis:
+            # One line per plugin function, whatever the state: the first case stands for all.
+            kind = result.diagnosis.split(" is not finite")[0]
+            entry = stats.non_finite.setdefault(kind, [0, job.index, result.diagnosis])
+            entry[0] += 1
+        if not result.success and self.fallback and job.first is None and job.task.has_warm_start:
+            stats.fallbacks += 1
+            self.pending.appendleft(_Job(job.index, job.task.naive(), first=result))
+            return
+        if job.first is not None:
+            result.fallback = True
+            result.first_status = job.first.status
+            result.diverged_warm_start = job.first.diverged_warm_start
+        self.results[job.index] = result
+        if result.success:
+            stats.solved += 1
+            stats.iterations += result.iterations
+        else:
+            stats.failed += 1
+        self.bar.advance(1, phase_info(stats, self.bar.elapsed))
+
+    def ordered(self) -> list[SolveResult]:
+        """The results in input order."""
+        return [r for r in self.results if r is not None]
+
+
+def phase_info(stats: PhaseStats, elapsed: float) -> str:
+    """The progress bar's text while a phase runs."""
+    parts = [f"solved {stats.solved} failed {stats.failed}"]
+    if stats.fallbacks:
+        parts.append(f"fallbacks {stats.fallbacks}")
+    if stats.timeouts:
+        parts.append(f"timeouts {stats.timeouts}")
+    parts.append(f"{stats.mean_iterations:.1f} it")
+    parts.append(format_rate(stats.solved + stats.failed, elapsed))
+    return " | ".join(parts)
+
+
+def phase_summary(stats: PhaseStats, workers: int, lost: str = "lost and replaced") -> str:
+    """The line a finished phase leaves; ``lost`` says what became of workers that died."""
+    parts = [f"{stats.problems} problems, {stats.solved} solved, {stats.failed} failed"]
+    if stats.fallbacks:
+        parts.append(f"{stats.fallbacks} solved again from the naive warm start")
+    if stats.diverged_warm_starts:
+        parts.append(_plural(stats.diverged_warm_starts, "diverged warm start"))
+    if stats.timeouts:
+        parts.append(f"{stats.timeouts} timed out")
+    if stats.worker_deaths:
+        parts.append(f"{_plural(stats.worker_deaths, 'worker')} {lost}")
+    parts.append(f"mean {stats.mean_iterations:.1f} iterations")
+    parts.append(format_rate(stats.problems, stats.seconds, "problems"))
+    parts.append(f"{stats.seconds:.1f} s, {_plural(workers, 'worker')}")
+    return ", ".join(parts)
+
+
+def report_phase(label: str, book: PhaseBook, progress: str, verbose: bool) -> None:
+    """One line per distinct non-finite diagnosis and one about solver output (or the output)."""
+    if progress == "off":
+        return
+    stats = book.stats
+    for count, index, message in stats.non_finite.values():
+        x0 = ", ".join(f"{v:.4g}" for v in np.asarray(book.tasks[index].x_init).reshape(-1))
+        log_line(
+            f"{label}: non-finite values in {_plural(count, 'solve')} (first from x0 = [{x0}]): {message}"
+        )
+    if not stats.with_solver_output:
+        return
+    if verbose:
+        for index, text in book.outputs:
+            log_line(f"--- {label}: solver output of problem {index} ---")
+            log_line(text.rstrip())
+    else:
+        solves = _plural(stats.with_solver_output, "solve")
+        log_line(f"{label}: {solves} printed solver warnings; rerun with --verbose to see them")
+
+
 class _Process:
     """One worker process and the jobs it holds (the head is being solved since ``head_started``)."""
 
@@ -335,7 +450,7 @@ class _Process:
 
 
 class TOPool:
-    """Context manager over ``workers`` worker processes that solve lists of OCPTasks.
+    """Context manager over ``workers`` worker processes (0: one per CPU) that solve lists of OCPTasks.
 
     ``verbose`` prints what the solvers printed after each phase (otherwise counted and summarized);
     None follows :func:`cacto_cli.progress.is_verbose`, which the commands' ``--verbose`` sets.
@@ -349,7 +464,7 @@ class TOPool:
         verbose: bool | None = None,
     ) -> None:
         self.spec = spec
-        self.workers = check_workers(workers)
+        self.workers = check_workers(workers) if workers != 0 else os.cpu_count() or 1
         self.progress = progress
         self.verbose = is_verbose() if verbose is None else verbose
         self.max_seconds = spec.to.max_seconds
@@ -411,57 +526,24 @@ class TOPool:
         """
         if not self._processes:
             raise RuntimeError("TOPool.solve_all needs the pool started: use it as a context manager")
-        stats = PhaseStats(problems=len(tasks))
-        self.last_phase = stats
-        results: list[SolveResult | None] = [None] * len(tasks)
-        pending: deque[_Job] = deque(_Job(i, task) for i, task in enumerate(tasks))
-        outputs: list[tuple[int, str]] = []
-
-        def finish(job: _Job, result: SolveResult) -> None:
-            if result.status == TIMEOUT_STATUS:
-                stats.timeouts += 1
-            if result.diverged_warm_start:
-                stats.diverged_warm_starts += 1
-            if result.solver_output.strip():
-                stats.with_solver_output += 1
-                outputs.append((job.index, result.solver_output))
-            if result.diagnosis:
-                # One line per plugin function, whatever the state: the first case stands for all.
-                kind = result.diagnosis.split(" is not finite")[0]
-                entry = stats.non_finite.setdefault(kind, [0, job.index, result.diagnosis])
-                entry[0] += 1
-            if not result.success and fallback and job.first is None and job.task.has_warm_start:
-                stats.fallbacks += 1
-                pending.appendleft(_Job(job.index, job.task.naive(), first=result))
-                return
-            if job.first is not None:
-                result.fallback = True
-                result.first_status = job.first.status
-                result.diverged_warm_start = job.first.diverged_warm_start
-            results[job.index] = result
-            if result.success:
-                stats.solved += 1
-                stats.iterations += result.iterations
-            else:
-                stats.failed += 1
-            bar.advance(1, self._info(stats, bar.elapsed))
-
         with PhaseProgress(label, len(tasks), self.progress) as bar:
+            book = PhaseBook(tasks, fallback, bar)
+            self.last_phase = book.stats
             try:
-                while stats.solved + stats.failed < len(tasks):
-                    self._dispatch(pending, value_gradients)
-                    self._wait_and_read(pending, finish, stats)
+                while not book.done:
+                    self._dispatch(book.pending, value_gradients)
+                    self._wait_and_read(book.pending, book.finish, book.stats)
                     if should_stop is not None and should_stop():
                         raise PhaseInterrupted(label)
                     bar.tick()
             except BaseException:
-                bar.finish(f"stopped after {stats.solved + stats.failed} of {len(tasks)} problems")
+                bar.finish(book.stopped_text)
                 self.close(terminate=True)
                 raise
-            stats.seconds = bar.elapsed
-            bar.finish(self._summary(stats))
-        self._report(label, stats, outputs, tasks)
-        return [r for r in results if r is not None]
+            book.stats.seconds = bar.elapsed
+            bar.finish(phase_summary(book.stats, self.workers))
+        report_phase(label, book, self.progress, self.verbose)
+        return book.ordered()
 
     def _dispatch(self, pending: deque[_Job], with_vx: bool) -> None:
         for process in self._processes:
@@ -559,7 +641,7 @@ class TOPool:
         if stats is not None:
             stats.worker_deaths += 1
             if stats.worker_deaths > 2 * self.workers + 2:
-                raise InternalFailure(
+                raise WorkersLost(
                     f"TO worker processes died {stats.worker_deaths} times in one phase (killed or out "
                     "of memory); the TO phase cannot finish"
                 )
@@ -575,53 +657,6 @@ class TOPool:
         result = _failed_result(job.task, self.n, self.m, WORKER_DIED_STATUS, message)
         if finish is not None:
             finish(job, result)
-
-    # -- reporting -------------------------------------------------------------------------------
-    def _info(self, stats: PhaseStats, elapsed: float) -> str:
-        parts = [f"solved {stats.solved} failed {stats.failed}"]
-        if stats.fallbacks:
-            parts.append(f"fallbacks {stats.fallbacks}")
-        if stats.timeouts:
-            parts.append(f"timeouts {stats.timeouts}")
-        parts.append(f"{stats.mean_iterations:.1f} it")
-        parts.append(format_rate(stats.solved + stats.failed, elapsed))
-        return " | ".join(parts)
-
-    def _summary(self, stats: PhaseStats) -> str:
-        parts = [f"{stats.problems} problems, {stats.solved} solved, {stats.failed} failed"]
-        if stats.fallbacks:
-            parts.append(f"{stats.fallbacks} solved again from the naive warm start")
-        if stats.diverged_warm_starts:
-            parts.append(_plural(stats.diverged_warm_starts, "diverged warm start"))
-        if stats.timeouts:
-            parts.append(f"{stats.timeouts} timed out")
-        if stats.worker_deaths:
-            parts.append(f"{_plural(stats.worker_deaths, 'worker')} lost and replaced")
-        parts.append(f"mean {stats.mean_iterations:.1f} iterations")
-        parts.append(format_rate(stats.problems, stats.seconds, "problems"))
-        parts.append(f"{stats.seconds:.1f} s, {_plural(self.workers, 'worker')}")
-        return ", ".join(parts)
-
-    def _report(
-        self, label: str, stats: PhaseStats, outputs: list[tuple[int, str]], tasks: Sequence[OCPTask]
-    ) -> None:
-        """One line per distinct non-finite diagnosis and one about solver output (or the output)."""
-        if self.progress == "off":
-            return
-        for count, index, message in stats.non_finite.values():
-            x0 = ", ".join(f"{v:.4g}" for v in np.asarray(tasks[index].x_init).reshape(-1))
-            log_line(
-                f"{label}: non-finite values in {_plural(count, 'solve')} (first from x0 = [{x0}]): {message}"
-            )
-        if not stats.with_solver_output:
-            return
-        if self.verbose:
-            for index, text in outputs:
-                log_line(f"--- {label}: solver output of problem {index} ---")
-                log_line(text.rstrip())
-        else:
-            solves = _plural(stats.with_solver_output, "solve")
-            log_line(f"{label}: {solves} printed solver warnings; rerun with --verbose to see them")
 
 
 def _plural(count: int, noun: str) -> str:

@@ -1,6 +1,7 @@
 """One TO problem from x0 at time t0 with the naive warm start, as a plain record (``cacto solve``).
 
-The solve runs in a worker process, so ``to.max_seconds`` holds whatever the solver does.
+The solve runs in a worker process (a Ray actor with ``executor.kind: ray``), so ``to.max_seconds``
+holds whatever the solver does.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import System
 from cacto_cli.errors import InvalidArgument
 from cacto_cli.to.engine import SolveResult
-from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.executor import make_executor
+from cacto_cli.to.runner import OCPTask
 
 
 def horizon_from_t0(system: System, t0: float) -> int:
@@ -35,7 +37,7 @@ def solve_one(
     system = loaded.system
     horizon = horizon_from_t0(system, float(t0))
     task = OCPTask(x_init, horizon, t0_step=system.horizon - horizon)
-    with TOPool(loaded.problem_spec, 1, progress="off") as pool:
+    with make_executor(loaded.problem_spec, loaded.settings.executor, 1, progress="off") as pool:
         (result,) = pool.solve_all([task], value_gradients=True, label="solve")
     v_x = result.value_gradient
     record: dict[str, Any] = {

@@ -1,0 +1,40 @@
+"""Which executor runs the TO problems (``executor.kind``): worker processes here or Ray actors.
+
+Both have the same contract: a context manager whose ``solve_all(tasks, value_gradients, label,
+fallback, should_stop)`` returns results in input order, with the phase's counts in ``last_phase``
+and the number of workers in ``workers`` once started.
+"""
+
+from __future__ import annotations
+
+from cacto_cli.errors import ConfigError
+from cacto_cli.settings import ExecutorSettings, ProblemSpec
+from cacto_cli.to.ray_pool import RAY_EXTRA_HINT, RayPool, ray_module
+from cacto_cli.to.runner import TOPool
+
+Executor = TOPool | RayPool
+
+
+def check_executor(executor: ExecutorSettings, source: str = "<resolved config>") -> None:
+    """A :class:`ConfigError` ``executor.kind`` when it asks for Ray and Ray is not installed."""
+    if executor.kind == "ray" and ray_module() is None:
+        raise ConfigError(source, "executor.kind", f"ray needs Ray, which is not installed: {RAY_EXTRA_HINT}")
+
+
+def make_executor(
+    spec: ProblemSpec,
+    executor: ExecutorSettings,
+    workers: int,
+    progress: str = "auto",
+    verbose: bool | None = None,
+    source: str = "<resolved config>",
+) -> Executor:
+    """The executor ``executor.kind`` names, not started (use it as a context manager).
+
+    ``workers``: how many (0: one per CPU, of the Ray cluster for ``ray``), e.g. from
+    :func:`~cacto_cli.settings.resolve_workers`.
+    """
+    if executor.kind == "ray":
+        check_executor(executor, source)
+        return RayPool(spec, workers, executor.address, executor.chunk, progress, verbose)
+    return TOPool(spec, workers, progress, verbose)
