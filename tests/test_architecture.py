@@ -214,6 +214,7 @@ LAYERS = {
     "cacto_cli.learning.trainer": 4,
     "cacto_cli.evaluation": 4,
     "cacto_cli.export": 4,
+    "cacto_cli.study": 4,
     # 5: the command line
     "cacto_cli.commands": 5,
     "cacto_cli.app": 5,

@@ -39,6 +39,7 @@ OPTION_OF = {
     "fix": "--fix",
     "format": "--format",
     "mesh": "--mesh",
+    "only": "--only",
     "out_dir": "--out",
     "plot": "--plot",
     "region": "--region",

@@ -4,7 +4,8 @@ cached per checkpoint, and the comparison of several runs (the paper's Fig. 5: m
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,16 +56,30 @@ class CurvePoint:
 
 
 def learning_curve(
-    run: RunDir, grid: GridSpec, workers: int | None = None, progress: str = "auto"
+    run: RunDir,
+    grid: GridSpec,
+    workers: int | None = None,
+    progress: str = "auto",
+    updates: Collection[int] | None = None,
+    shared: LazyPool | None = None,
 ) -> list[CurvePoint]:
-    """The naive reference (0 episodes) and one point per checkpoint; cached results are reused."""
+    """The naive reference (0 episodes) and one point per checkpoint; cached results are reused.
+
+    ``updates``: evaluate only the checkpoints with these numbers of updates (default: every one);
+    ``shared``: an open pool of this run's problem to solve on (left open).
+    """
     single_threaded_torch()
     loaded = run.loaded
     grid.check(loaded, str(run.path))
     found = run.require_checkpoints()
+    if updates is not None:
+        wanted = set(updates)
+        found = [(count, path) for count, path in found if count in wanted]
     points: list[CurvePoint] = []
     executor = loaded.settings.executor
-    with LazyPool(loaded.problem_spec, executor, resolve_workers(executor, workers), progress) as pool:
+    owned = shared is None
+    pool = shared or LazyPool(loaded.problem_spec, executor, resolve_workers(executor, workers), progress)
+    with pool if owned else nullcontext(pool):
         naive, naive_cached = naive_grid(run, grid, pool)
         points.append(CurvePoint("naive", 0, 0, 0, "naive", naive.summary, None, naive_cached))
         for _updates, path in found:
@@ -103,9 +118,15 @@ def learning_curve_run(
     workers: int | None = None,
     out_dir: str | Path | None = None,
     progress: str = "auto",
+    updates: Collection[int] | None = None,
+    shared: LazyPool | None = None,
 ) -> CurveOutcome:
-    """``grid-eval RUN_DIR --all-checkpoints``: the learning curve, written to ``RUN_DIR/eval/``."""
-    points = learning_curve(run, grid, workers, progress)
+    """``grid-eval RUN_DIR --all-checkpoints``: the learning curve, written to ``RUN_DIR/eval/``.
+
+    ``updates``: only the checkpoints with these numbers of updates (default: every one);
+    ``shared``: an open pool to solve on.
+    """
+    points = learning_curve(run, grid, workers, progress, updates, shared)
     stem = f"learning_curve_{safe_name(grid.region)}{grid.tag}"
     out = Path(out_dir) if out_dir is not None else run.eval_dir
     title = f"{run.name}: {grid.region} region mean cost vs TO episodes"

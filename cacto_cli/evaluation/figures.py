@@ -271,8 +271,16 @@ def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: s
     return save(fig, path)
 
 
-def plot_compare(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str) -> Path:
-    """The paper's Fig. 5: per group the median across runs, shaded between the quartiles."""
+def plot_compare(
+    rows: Sequence[Mapping[str, Any]],
+    path: str | Path,
+    title: str,
+    reference_lines: Mapping[str, float] | None = None,
+) -> Path:
+    """The paper's Fig. 5: per group the median across runs, shaded between the quartiles.
+
+    ``reference_lines``: horizontal dashed lines by label, e.g. {"naive": 92.2}.
+    """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     colours = plt.get_cmap("tab10")
@@ -293,6 +301,8 @@ def plot_compare(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str
         ax.fill_between(
             xs, [row["q1"] for row in mine], [row["q3"] for row in mine], color=colour, alpha=0.25
         )
+    for k, (label, value) in enumerate((reference_lines or {}).items()):
+        ax.axhline(value, color="0.3", linestyle=("--", ":", "-.")[k % 3], linewidth=1.0, label=label)
     ax.set_xlabel("TO episodes")
     ax.set_ylabel("mean optimal cost over the region (median across runs)")
     ax.legend(loc="best", fontsize=8)

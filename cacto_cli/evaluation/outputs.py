@@ -112,8 +112,16 @@ def write_learning_curve(
     return paths
 
 
-def write_compare(rows: Sequence[Mapping[str, Any]], out: Path, title: str) -> dict[str, Path]:
-    """``compare.csv`` (columns :data:`COMPARE_COLUMNS`) and ``compare.png`` in ``out``."""
+def write_compare(
+    rows: Sequence[Mapping[str, Any]],
+    out: Path,
+    title: str,
+    reference_lines: Mapping[str, float] | None = None,
+) -> dict[str, Path]:
+    """``compare.csv`` (columns :data:`COMPARE_COLUMNS`) and ``compare.png`` in ``out``.
+
+    ``reference_lines``: horizontal lines of the figure by label (e.g. the naive mean).
+    """
     from cacto_cli.evaluation.figures import plot_compare
 
     files = {"csv": out / "compare.csv", "png": out / "compare.png"}
@@ -122,5 +130,5 @@ def write_compare(rows: Sequence[Mapping[str, Any]], out: Path, title: str) -> d
         writer.writeheader()
         for row in rows:
             writer.writerow({k: csv_value(row[k]) for k in COMPARE_COLUMNS})
-    plot_compare(rows, files["png"], title)
+    plot_compare(rows, files["png"], title, reference_lines)
     return files

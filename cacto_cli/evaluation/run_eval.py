@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -169,11 +170,13 @@ def grid_eval_run(
     workers: int | None = None,
     out_dir: str | Path | None = None,
     progress: str = "auto",
+    shared: LazyPool | None = None,
 ) -> RunGridOutcome:
     """Evaluate one checkpoint of a run on a grid; writes under ``RUN_DIR/eval/<checkpoint>/<region>/``.
 
     ``policy`` solves from the actor's rollouts, ``naive`` from x_init with zero controls (cached per
-    run), ``both`` does both and counts per point where the policy found a lower cost.
+    run), ``both`` does both and counts per point where the policy found a lower cost. ``shared``: an
+    open pool of this run's problem to solve on (left open).
     """
     from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
 
@@ -192,7 +195,8 @@ def grid_eval_run(
     naive: GridResult | None = None
     naive_cached = False
     policy: PolicyGrid | None = None
-    with LazyPool(loaded.problem_spec, loaded.settings.executor, count, progress) as pool:
+    pool = shared or LazyPool(loaded.problem_spec, loaded.settings.executor, count, progress)
+    with pool if shared is None else nullcontext(pool):
         if warm_start in ("naive", "both"):
             naive, naive_cached = naive_grid(run, grid, pool)
         if chosen is not None:

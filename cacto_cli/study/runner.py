@@ -1,0 +1,180 @@
+"""``run_study``: train every (variant, seed) run that is not finished, evaluate the finished ones,
+and write the comparison figure and the summary table into the study directory.
+
+Resumable at every step: a finished run is not trained again, an interrupted one resumes from its
+latest checkpoint, grid results come from each run's evaluation cache, and the outputs are rewritten
+whole from the runs (never appended to).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cacto_cli.evaluation.curves import aggregate
+from cacto_cli.evaluation.outputs import write_compare
+from cacto_cli.files import ensure_dir
+from cacto_cli.learning.metrics import MetricsLog
+from cacto_cli.learning.reporting import Reporter
+from cacto_cli.run_dir import RunDir
+from cacto_cli.settings import check_workers
+from cacto_cli.study.evaluate import RunEvaluation, evaluate_run
+from cacto_cli.study.runs import FINISHED, PlannedRun, plan_runs, train_run
+from cacto_cli.study.spec import StudySpec
+from cacto_cli.study.summary import (
+    RunSummary,
+    add_p3_ratios,
+    summarize_run,
+    summarize_variant,
+    write_atomic,
+    write_summary,
+)
+
+
+@dataclass
+class StudyOutcome:
+    """What :func:`run_study` did (or, with ``dry_run``, would do)."""
+
+    spec: StudySpec
+    plans: list[PlannedRun]
+    selected: list[str]  # the variants whose runs may be trained
+    dry_run: bool = False
+    trained: list[tuple[str, int]] = field(default_factory=list)
+    solved_grids: int = 0
+    runs: list[RunSummary] = field(default_factory=list)
+    variants: list[dict[str, Any]] = field(default_factory=list)
+    files: dict[str, Path] = field(default_factory=dict)
+    stopped_by_signal: int | None = None
+    stopped_in: Path | None = None
+
+    def record(self) -> dict[str, Any]:
+        """The summary as plain data (summary.json, ``--json``)."""
+        evaluation = self.spec.evaluation
+        return {
+            "study": str(self.spec.path),
+            "description": self.spec.description,
+            "out": str(self.spec.out),
+            "region": evaluation.region,
+            "mesh": evaluation.mesh,
+            "fix": dict(evaluation.fix),
+            "checkpoints": evaluation.checkpoints.describe(),
+            "reference": self.spec.reference,
+            "dry_run": self.dry_run,
+            "planned": [
+                {
+                    "variant": p.variant,
+                    "seed": p.seed,
+                    "run_dir": str(p.path),
+                    "state": p.state,
+                    "updates": p.updates,
+                    "action": p.action() if p.variant in self.selected else "not selected",
+                }
+                for p in self.plans
+            ],
+            "trained": [{"variant": v, "seed": s} for v, s in self.trained],
+            "solved_grids": self.solved_grids,
+            "variants": self.variants,
+            "runs": [r.row() for r in self.runs],
+            "files": {k: str(v) for k, v in self.files.items()},
+        }
+
+
+def _reference_lines(variants: Sequence[dict[str, Any]]) -> dict[str, float]:
+    """One naive line when every variant shares the naive mean, else one per variant."""
+    values = {v["variant"]: v["naive_mean"] for v in variants if v["naive_mean"] is not None}
+    distinct = list(values.values())
+    if distinct and all(math.isclose(x, distinct[0], rel_tol=1e-9, abs_tol=1e-12) for x in distinct):
+        return {"naive": distinct[0]}
+    return {f"naive ({name})": value for name, value in values.items()}
+
+
+def run_study(
+    spec: StudySpec,
+    only: Sequence[str] | None = None,
+    workers: int | None = None,
+    dry_run: bool = False,
+    reporter: Reporter | None = None,
+    progress: str = "auto",
+) -> StudyOutcome:
+    """Train, evaluate and summarize a study (see the module docstring); ``only``: train only these
+    variants (the evaluation and the summary still cover every finished run)."""
+    reporter = reporter or Reporter()
+    if workers is not None:
+        check_workers(workers)
+    selected = [spec.variant(name).name for name in only] if only else [v.name for v in spec.variants]
+    plans = plan_runs(spec)
+    outcome = StudyOutcome(spec, plans, selected, dry_run)
+    if dry_run:
+        return outcome
+    _check_training_possible(spec, plans, selected)
+    out = ensure_dir(spec.out)
+    outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
+    evaluations: dict[tuple[str, int], RunEvaluation] = {}
+    for k, planned in enumerate(plans, start=1):
+        label = f"[{k}/{len(plans)}] {planned.variant} seed {planned.seed}"
+        finished = planned.state == FINISHED
+        if not finished and planned.variant in selected:
+            reporter.line(f"{label}: {planned.action()} in {planned.path}")
+            trained = train_run(planned, workers, reporter)
+            outcome.trained.append((planned.variant, planned.seed))
+            if trained.stopped_by_signal is not None:
+                outcome.stopped_by_signal = trained.stopped_by_signal
+                outcome.stopped_in = planned.path
+                return outcome
+            finished = trained.finished
+        if not finished:
+            reporter.line(f"{label}: not finished, left out of the summary")
+            continue
+        reporter.line(f"{label}: evaluating {planned.path}")
+        checkpoints = spec.checkpoints_of(spec.variant(planned.variant))
+        evaluation = evaluate_run(RunDir.open(planned.path), spec.evaluation, checkpoints, workers, progress)
+        evaluations[(planned.variant, planned.seed)] = evaluation
+        outcome.solved_grids += evaluation.solved_grids
+    _summarize(outcome, evaluations)
+    return outcome
+
+
+def _check_training_possible(spec: StudySpec, plans: Sequence[PlannedRun], selected: Sequence[str]) -> None:
+    """cuda without a GPU or compile: true without a compiler, refused before any run starts."""
+    from cacto_cli.learning.compiled_update import compile_decision
+    from cacto_cli.learning.trainer import select_device
+
+    seen: set[tuple[str, str]] = set()
+    for planned in plans:
+        if planned.state == FINISHED or planned.variant not in selected:
+            continue
+        training = planned.settings.training
+        if (training.compile, training.device) not in seen:
+            seen.add((training.compile, training.device))
+            compile_decision(training.compile, select_device(training.device))
+
+
+def _summarize(outcome: StudyOutcome, evaluations: dict[tuple[str, int], RunEvaluation]) -> None:
+    """The per-run and per-variant numbers, compare.csv/png and summary.json/md."""
+    spec = outcome.spec
+    planned_count = {v.name: len(spec.seeds) for v in spec.variants}
+    by_variant: dict[str, list[RunSummary]] = {v.name: [] for v in spec.variants}
+    for (variant, seed), evaluation in evaluations.items():
+        metrics = MetricsLog(evaluation.run_dir / "metrics.jsonl").read()
+        summary = summarize_run(variant, seed, evaluation.run_dir, evaluation.points, metrics)
+        by_variant[variant].append(summary)
+        outcome.runs.append(summary)
+    curves = {name: [r.curve for r in runs] for name, runs in by_variant.items() if runs}
+    rows = aggregate(curves)
+    outcome.variants = [
+        summarize_variant(name, runs, planned_count[name], [r for r in rows if r["group"] == name])
+        for name, runs in by_variant.items()
+    ]
+    add_p3_ratios(outcome.variants, spec.reference)
+    out = spec.out
+    if rows:
+        title = (
+            f"{spec.path.stem}: {spec.evaluation.region} region mean cost, median and quartiles over seeds"
+        )
+        for key, path in write_compare(rows, out, title, _reference_lines(outcome.variants)).items():
+            outcome.files[f"compare_{key}"] = path
+    outcome.files.update(write_summary(out, outcome.record()))

@@ -1,0 +1,33 @@
+# The paper's comparison on the double integrator (issue 16, outcome 1), five seeds each:
+#   cacto study examples/studies/di_cacto_vs_sl.yaml
+# Runs go to runs/studies/di_cacto_vs_sl/<variant>/s<seed>/ (relative to where it is run; --out
+# changes it); the study directory gets compare.png, compare.csv, summary.md and summary.json.
+description: >-
+  Double integrator, Hard Region: CACTO-SL with the shipped defaults against plain CACTO with the
+  paper's schedule (25 TO episodes, then 80 updates, per iteration), and CACTO-SL with the
+  reference's episode sampling (no episode forced to start at t = 0).
+base: ../../plugins/double_integrator.yaml    # relative to this file
+out: runs/studies/di_cacto_vs_sl
+seeds: [0, 1, 2, 3, 4]
+reference: CACTO-SL                           # P3 ratios are taken against this variant
+variants:
+  - name: CACTO-SL
+    description: the shipped defaults (k_s 1000, e_update 200, K 1000 -> 16000, 50k updates)
+    set: []
+  - name: CACTO
+    description: k_s 0 with the paper's CACTO schedule, e_update 25 and K = 80, 50k updates
+    set:
+      - training.k_s=0
+      - training.e_update=25
+      - training.updates_per_iteration=[80]
+      - training.max_updates=50000
+    # 625 iterations of 25 episodes: a curve point every 400 episodes keeps the evaluation to 40 grids.
+    checkpoints: {every_episodes: 400}
+  - name: CACTO-SL-ref-sampling
+    description: the shipped CACTO-SL schedule with the reference's sampling, full_horizon_fraction 0
+    set:
+      - training.full_horizon_fraction=0
+evaluation:
+  region: hard                 # 176 initial states
+  warm_start: both             # the final checkpoint against the naive warm start, point by point
+  checkpoints: {every_episodes: 200}   # one curve point per CACTO-SL iteration
