@@ -7,6 +7,7 @@ one line naming the config key (``system.dt``, ``cost.goal``).
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Mapping
 from typing import Any, Protocol
 
@@ -16,46 +17,111 @@ from cacto_cli.contracts import (
     CostPlugin,
     PluginContractError,
     PluginOptionError,
+    PluginUnavailableError,
     Region,
     System,
     SystemPlugin,
+    check_declared_names,
     validate_cost,
     validate_region,
     validate_system,
 )
-from cacto_cli.errors import ConfigError
-from cacto_cli.plugins import suggest
+from cacto_cli.errors import ConfigError, UserInputError
+from cacto_cli.plugins import one_line, suggest
 from cacto_cli.settings import PluginSettings
 
 
 class PluginLookup(Protocol):
-    """Where plugins are found by name: the validated registry, or the plain index a worker uses."""
+    """Where plugins are found by name (the registry)."""
 
     def system(self, name: str) -> SystemPlugin: ...
 
     def cost(self, name: str) -> CostPlugin: ...
 
+    def owner(self, kind: str, name: str) -> str: ...
+
+
+def _changed_options(plugin: SystemPlugin | CostPlugin, options: Mapping[str, Any]) -> list[str]:
+    defaults = plugin.options
+    return [k for k, v in options.items() if k not in defaults or defaults[k] != v]
+
+
+def _build_failure(
+    kind: str,
+    name: str,
+    owner: str,
+    plugin: SystemPlugin | CostPlugin,
+    options: Mapping[str, Any],
+    source: str,
+    what: str,
+    detail: str,
+) -> ConfigError:
+    """One line naming the plugin and, when the options differ from the defaults, those options.
+
+    A plugin's ``build`` may fail in ways it did not foresee (a ZeroDivisionError for an option
+    value); the options that differ from the defaults are the likely cause, so the key names the
+    only one of them when there is one.
+    """
+    changed = _changed_options(plugin, options)
+    key = f"{kind}.{changed[0]}" if len(changed) == 1 else kind
+    with_options = ""
+    if changed:
+        with_options = " with " + ", ".join(f"{k}={options[k]!r}" for k in changed)
+    return ConfigError(source, key, f"{owner}: {kind} {name!r} {what}{with_options}: {one_line(detail)}")
+
 
 def build_system(choice: PluginSettings, plugins: PluginLookup, source: str) -> System:
-    """The system of ``choice`` built with its options and checked against the contract."""
+    """The system of ``choice`` built with its options and checked against the contract.
+
+    Every failure is a one-line ConfigError (exit 2): a PluginOptionError under its option's key,
+    anything else naming the plugin and the options that differ from the defaults.
+    """
     plugin = plugins.system(choice.name)
+    owner = plugins.owner("system", choice.name)
+    options = dict(choice.options)
     try:
-        return validate_system(plugin.build(dict(choice.options)))
+        built = plugin.build(copy.deepcopy(options))
     except PluginOptionError as exc:
         raise ConfigError(source, f"system.{exc.key}", exc.message) from None
+    except PluginUnavailableError as exc:
+        raise UserInputError(f"system {choice.name!r} is not available: {exc}") from None
+    except Exception as exc:  # a plugin's own failure: one line, never a traceback
+        detail = f"{type(exc).__name__}: {exc}"
+        raise _build_failure(
+            "system", choice.name, owner, plugin, options, source, "failed to build", detail
+        ) from None
+    try:
+        system = validate_system(built)
+        check_declared_names(plugin, system)
+        return system
     except PluginContractError as exc:
-        raise ConfigError(source, "system", str(exc)) from None
+        raise _build_failure(
+            "system", choice.name, owner, plugin, options, source, "refused", str(exc)
+        ) from None
 
 
 def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, source: str) -> Cost:
-    """The cost of ``choice`` built for ``system`` and checked against the contract."""
+    """The cost of ``choice`` built for ``system`` (the one it is paired with) and checked against it."""
     plugin = plugins.cost(choice.name)
+    owner = plugins.owner("cost", choice.name)
+    options = dict(choice.options)
     try:
-        return validate_cost(plugin.build(system, dict(choice.options)), system)
+        built = plugin.build(system, copy.deepcopy(options))
     except PluginOptionError as exc:
         raise ConfigError(source, f"cost.{exc.key}", exc.message) from None
+    except PluginUnavailableError as exc:
+        raise UserInputError(f"cost {choice.name!r} is not available: {exc}") from None
+    except Exception as exc:
+        detail = f"{type(exc).__name__}: {exc} (building it for system {system.name!r})"
+        raise _build_failure(
+            "cost", choice.name, owner, plugin, options, source, "failed to build", detail
+        ) from None
+    try:
+        return validate_cost(built, system)
     except PluginContractError as exc:
-        raise ConfigError(source, "cost", str(exc)) from None
+        raise _build_failure(
+            "cost", choice.name, owner, plugin, options, source, "refused", str(exc)
+        ) from None
 
 
 def build_region(source: str, name: str, raw: Any, state_names: tuple[str, ...]) -> Region:

@@ -150,6 +150,13 @@ class SystemPlugin:
     description: str
     options: Mapping[str, Any]
     build: Callable[[Mapping[str, Any]], System]
+    # A cheap check, run without building, of what keeps the system from being used here (a missing
+    # optional dependency): the reason, or "" when it can be used.
+    availability: Callable[[], str] | None = None
+    # The state and control names when they do not depend on the options: `cacto systems` shows
+    # them without building, and a build must return exactly these.
+    state_names: tuple[str, ...] = ()
+    control_names: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -160,6 +167,7 @@ class CostPlugin:
     description: str
     options: Mapping[str, Any]
     build: Callable[[System, Mapping[str, Any]], Cost]
+    availability: Callable[[], str] | None = None
 
 
 def _function_shape_check(fn: Any, label: str, inputs: list[int], outputs: list[int]) -> None:
@@ -222,6 +230,16 @@ def validate_system(system: Any) -> System:
     return system
 
 
+def check_declared_names(plugin: SystemPlugin, system: System) -> None:
+    """A built system has the state and control names its plugin declares (when it declares them)."""
+    for label, declared, built in (
+        ("state_names", plugin.state_names, system.state_names),
+        ("control_names", plugin.control_names, system.control_names),
+    ):
+        if declared and tuple(declared) != tuple(built):
+            raise PluginContractError(f"{label} {list(built)} differ from the declared {list(declared)}")
+
+
 def check_time_grid(dt: Any, horizon: Any) -> None:
     """A positive finite time step and an integer horizon of at least 2 (PluginOptionError otherwise)."""
     if isinstance(dt, bool) or not isinstance(dt, (int, float)) or not (math.isfinite(dt) and dt > 0):
@@ -273,14 +291,22 @@ def validate_region(region: Region, state_names: tuple[str, ...]) -> None:
 
 
 def validate_cost(cost: Any, system: System) -> Cost:
-    """Check a built cost for a system; raise PluginContractError naming the problem."""
+    """Check a cost built for ``system`` (the one it is paired with); raise PluginContractError naming
+    the problem and that system."""
     if not isinstance(cost, Cost):
         raise PluginContractError(f"build() must return cacto_cli.contracts.Cost, got {type(cost).__name__}")
-    _function_shape_check(cost.running, "running cost", [system.n, system.m], [1])
-    _function_shape_check(cost.terminal, "terminal cost", [system.n], [1])
+    of = f" (for system {system.name!r}, n={system.n}, m={system.m})"
+    try:
+        _function_shape_check(cost.running, "running cost", [system.n, system.m], [1])
+        _function_shape_check(cost.terminal, "terminal cost", [system.n], [1])
+    except PluginContractError as exc:
+        raise PluginContractError(f"{exc}{of}") from None
     x = 0.5 * (system.sampling_low + system.sampling_high)
     u = 0.5 * system.control_max
     for label, value in (("running cost", cost.running(x, u)), ("terminal cost", cost.terminal(x))):
         if not np.all(np.isfinite(np.asarray(value))):
-            raise PluginContractError(f"{label} is not finite at the sample point x={x.tolist()}")
+            named = ", ".join(f"{n}={v:g}" for n, v in zip(system.state_names, x, strict=True))
+            raise PluginContractError(
+                f"{label} is not finite at the sample point of system {system.name!r} ({named})"
+            )
     return cost

@@ -201,6 +201,7 @@ URDF = SystemPlugin(
     description="any fixed-base robot from a URDF (adam-robotics dynamics); state [q, q̇], control τ",
     options=URDF_OPTIONS,
     build=build_urdf,
+    availability=lambda: ud.adam_missing(),
 )
 
 
@@ -235,6 +236,7 @@ MANIPULATOR_3DOF = SystemPlugin(
         "evaluation_positions": MANIPULATOR_EVALUATION_POSITIONS,
     },
     build=build_manipulator_3dof,
+    availability=lambda: ud.adam_missing(),
 )
 
 
@@ -248,6 +250,15 @@ UR5_EVALUATION_POSITIONS = [
     [math.pi / 4, -math.pi / 4, math.pi / 4, 0.0, 0.0, 0.0],
     [-math.pi / 4, -3 * math.pi / 4, -math.pi / 4, 0.0, 0.0, 0.0],
 ]
+
+
+def ur5_missing() -> str:
+    """Why the UR5 cannot be used here: adam-robotics or example-robot-data missing ("" if neither)."""
+    if ud.adam_missing():
+        return ud.adam_missing()
+    if ud.example_robot_data_dir() is None:
+        return f"needs example-robot-data (the UR5's URDF): install the robots extra, {ud.ROBOTS_EXTRA}"
+    return ""
 
 
 def build_ur5(options: Mapping[str, Any]) -> System:
@@ -271,6 +282,7 @@ UR5 = SystemPlugin(
         "evaluation_positions": UR5_EVALUATION_POSITIONS,
     },
     build=build_ur5,
+    availability=lambda: ur5_missing(),
 )
 
 ROBOT_SYSTEMS = [URDF, MANIPULATOR_3DOF, UR5]

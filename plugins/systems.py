@@ -202,6 +202,8 @@ SINGLE_INTEGRATOR_1D = SystemPlugin(
         "mesh": 0.25,
     },
     build=build_single_integrator_1d,
+    state_names=("x",),
+    control_names=("u",),
 )
 
 SINGLE_INTEGRATOR = SystemPlugin(
@@ -215,6 +217,8 @@ SINGLE_INTEGRATOR = SystemPlugin(
         "control_max": [5.0, 5.0],
     },
     build=build_single_integrator,
+    state_names=("x", "y"),
+    control_names=("vx", "vy"),
 )
 
 DOUBLE_INTEGRATOR = SystemPlugin(
@@ -229,6 +233,8 @@ DOUBLE_INTEGRATOR = SystemPlugin(
         "urdf": "",
     },
     build=build_double_integrator,
+    state_names=("x", "y", "vx", "vy"),
+    control_names=("ax", "ay"),
 )
 
 DUBINS = SystemPlugin(
@@ -242,6 +248,8 @@ DUBINS = SystemPlugin(
         "control_max": [2.0, 1.0],
     },
     build=build_dubins,
+    state_names=("x", "y", "theta", "v", "a"),
+    control_names=("omega", "jerk"),
 )
 
 

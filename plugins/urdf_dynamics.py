@@ -71,6 +71,16 @@ def resolve_urdf(path: str, key: str = "urdf") -> Path:
     )
 
 
+def adam_missing() -> str:
+    """Why the URDF systems cannot be used here ("" when adam-robotics is installed), without
+    importing it (that takes a second)."""
+    import importlib.util
+
+    if importlib.util.find_spec("adam") is None:
+        return f"needs adam-robotics: install the robots extra, {ROBOTS_EXTRA}"
+    return ""
+
+
 def require_adam() -> None:
     """Raise PluginUnavailableError naming the extra when adam-robotics is not installed."""
     try:

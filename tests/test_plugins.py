@@ -196,6 +196,7 @@ def test_entry_point_plugin_is_listed(tmp_path: Path, monkeypatch: pytest.Monkey
     assert rows["fake_system"] == {
         "name": "fake_system",
         "kind": "system",
+        "status": "ok",
         "dimensions": "n=3 m=1 dt=0.1 T=10",
         "description": "a throw-away test system",
         "module": FAKE_MODULE,
@@ -242,7 +243,7 @@ def test_autoload_switch_hides_third_party_but_keeps_builtins(
     assert "fake_system" in plugins.get_registry().systems
 
 
-# --- plugins that break the contract are refused, naming the plugin ------------------------------
+# --- plugins that break the contract are refused when used, naming the plugin --------------------
 
 BAD_PLUGINS = {
     "dynamics-wrong-size": (
@@ -259,13 +260,8 @@ BAD_PLUGINS = {
     ),
     "dynamics-raises": (
         {"dynamics": "ca.vertcat(x[0], x[1], undefined_name)"},
-        "system 'fake_system' failed to build",
+        "system 'fake_system' failed to build: NameError",
     ),
-    "cost-wrong-size": (
-        {"running": "ca.vertcat(ca.sumsqr(x), ca.sumsqr(u))"},
-        "cost 'fake_cost' refused: running cost output 0 must have shape (1, 1), got (2, 1)",
-    ),
-    "name-clash": ({"system_name": "dubins"}, "system 'dubins' is already provided by cacto_plugins.systems"),
 }
 
 
@@ -273,11 +269,41 @@ BAD_PLUGINS = {
 def test_bad_plugin_is_refused_naming_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, case: str) -> None:
     changes, expected = BAD_PLUGINS[case]
     install_fake_distribution(tmp_path, monkeypatch, plugin_source(**changes))
+    registry = plugins.get_registry()  # loading the plugin builds nothing and fails nothing
     with pytest.raises(UserInputError) as info:
-        plugins.get_registry()
+        registry.check_system("fake_system")
     message = str(info.value)
     assert message.startswith("plugin 'fake': "), message
     assert expected in message
+    # A config using it says the same, as one line under its section.
+    config = tmp_path / "fake.yaml"
+    config.write_text("system:\n  name: fake_system\ncost:\n  name: fake_cost\n")
+    with pytest.raises(UserInputError, match=r"fake\.yaml: system: plugin 'fake': ") as info:
+        load_config(config)
+    assert expected in str(info.value)
+    # `cacto systems` lists it as broken with the reason, and exits 0.
+    result = CliRunner().invoke(cli(), ["systems", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = {row["name"]: row for row in json.loads(result.stdout)}
+    assert rows["fake_system"]["status"].startswith("broken: plugin 'fake': ")
+    assert expected in rows["fake_system"]["status"]
+    assert rows["dubins"]["status"] == "ok"
+
+
+def test_a_cost_that_breaks_the_contract_is_refused_for_its_system(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    install_fake_distribution(
+        tmp_path, monkeypatch, plugin_source(running="ca.vertcat(ca.sumsqr(x), ca.sumsqr(u))")
+    )
+    config = tmp_path / "fake.yaml"
+    config.write_text("system:\n  name: fake_system\ncost:\n  name: fake_cost\n")
+    with pytest.raises(UserInputError) as info:
+        load_config(config)
+    assert str(info.value) == (
+        f"{config}: cost: plugin 'fake': cost 'fake_cost' refused: running cost output 0 must have shape "
+        "(1, 1), got (2, 1) (for system 'fake_system', n=3, m=1)"
+    )
 
 
 def with_angle_states(angles: str) -> str:
@@ -301,13 +327,13 @@ def test_unknown_angle_state_is_refused_naming_the_plugin(
 ) -> None:
     install_fake_distribution(tmp_path, monkeypatch, with_angle_states(angles))
     with pytest.raises(UserInputError) as info:
-        plugins.get_registry()
+        plugins.get_registry().check_system("fake_system")
     assert str(info.value).startswith(f"plugin 'fake': {expected}"), str(info.value)
 
 
 def test_declared_angle_state_is_accepted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     install_fake_distribution(tmp_path, monkeypatch, with_angle_states('("c",)'))
-    system = plugins.get_registry().systems["fake_system"].default_system
+    system = plugins.get_registry().check_system("fake_system")
     assert system.angle_states == ("c",) and system.angle_indices == (2,)
 
 
@@ -317,32 +343,57 @@ def test_plugin_whose_build_returns_the_wrong_type(tmp_path: Path, monkeypatch: 
     with pytest.raises(
         UserInputError, match=r"plugin 'fake': system 'fake_system' refused: build\(\) must return"
     ):
-        plugins.get_registry()
+        plugins.get_registry().check_system("fake_system")
 
 
-def test_plugin_that_fails_to_import(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_plugin_that_fails_to_import_is_listed_as_broken(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     install_fake_distribution(tmp_path, monkeypatch, "import no_such_module_for_cacto\n")
-    with pytest.raises(UserInputError, match=r"plugin 'fake' \(fake_cacto_plugin\) failed to import"):
-        plugins.get_registry()
+    registry = plugins.get_registry()
+    (broken,) = registry.broken
+    assert broken.provider.label == "fake" and broken.provider.distribution == "fake_dist"
+    assert broken.reason == "failed to import: No module named 'no_such_module_for_cacto'"
+    assert set(registry.systems) >= BUILTIN_SYSTEMS
+    # A name it may have provided is unknown, and the message points at the broken plugin.
+    with pytest.raises(UserInputError, match=r"unknown system 'fake_system' .*failed to load.*'fake'"):
+        registry.system("fake_system")
+    result = CliRunner().invoke(cli(), ["systems", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = {row["name"]: row for row in json.loads(result.stdout)}
+    assert rows["fake"]["kind"] == "plugin"
+    assert rows["fake"]["status"] == "broken: failed to import: No module named 'no_such_module_for_cacto'"
 
 
 def test_plugin_hook_returning_a_non_list(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     source = "from cacto_cli import hookimpl\n\n@hookimpl\ndef cacto_register_systems():\n    return 3\n"
     install_fake_distribution(tmp_path, monkeypatch, source)
-    with pytest.raises(UserInputError, match=r"plugin 'fake': cacto_register_systems\(\) must return a list"):
-        plugins.get_registry()
+    (broken,) = plugins.get_registry().broken
+    assert broken.reason == "cacto_register_systems() must return a list of system plugins"
+
+
+def test_plugin_hook_that_raises(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    source = "from cacto_cli import hookimpl\n\n@hookimpl\ndef cacto_register_costs():\n    return 1 / 0\n"
+    install_fake_distribution(tmp_path, monkeypatch, source)
+    registry = plugins.get_registry()
+    (broken,) = registry.broken
+    assert broken.reason == "cacto_register_costs() raised ZeroDivisionError: division by zero"
+    assert set(registry.costs) >= BUILTIN_COSTS
 
 
 def test_bad_plugin_at_the_command_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Exit 2, one line on stderr naming the plugin, no traceback; the autoload switch is the way out."""
+    """Using it: exit 2, one line on stderr naming the plugin, no traceback; the rest works."""
     install_fake_distribution(tmp_path, monkeypatch, plugin_source(dynamics="ca.vertcat(x[0], x[1])"))
-    result = CliRunner().invoke(cli(), ["systems"])
+    config = tmp_path / "fake.yaml"
+    config.write_text("system:\n  name: fake_system\ncost:\n  name: fake_cost\n")
+    result = CliRunner().invoke(cli(), ["solve", str(config), "--x0", "0,0,0"])
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1, result.stderr
-    assert lines[0].startswith("error: plugin 'fake': system 'fake_system' refused: dynamics output 0")
-    monkeypatch.setenv("CACTO_DISABLE_PLUGIN_AUTOLOAD", "1")
+    assert lines[0].startswith(
+        f"error: {config}: system: plugin 'fake': system 'fake_system' refused: dynamics output 0"
+    )
     assert CliRunner().invoke(cli(), ["systems"]).exit_code == 0
 
 

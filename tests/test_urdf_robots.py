@@ -315,25 +315,30 @@ def test_without_adam_the_robots_are_listed_as_unavailable(monkeypatch) -> None:
         raise ud.PluginUnavailableError(f"needs adam-robotics: install the robots extra, {ud.ROBOTS_EXTRA}")
 
     monkeypatch.setattr(ud, "require_adam", missing)
+    monkeypatch.setattr(
+        ud, "adam_missing", lambda: f"needs adam-robotics: install the robots extra, {ud.ROBOTS_EXTRA}"
+    )
     registry = plugins.build_registry(plugins.create_plugin_manager(autoload=False))
     for name in ("urdf", "manipulator_3dof", "ur5"):
         entry = registry.systems[name]
-        assert entry.default_system is None and "cacto[robots]" in entry.unavailable
+        assert entry.status.startswith("unavailable: ") and "cacto[robots]" in entry.unavailable
         with pytest.raises(UserInputError, match=rf"system '{name}' is not available: .*cacto\[robots\]"):
             registry.system(name)
     assert registry.system("double_integrator").name == "double_integrator"  # the rest is untouched
 
     from cacto_cli.commands.systems import list_plugins
 
-    rows = {row["name"]: row for row in list_plugins(registry)}
-    assert rows["ur5"]["dimensions"].startswith("unavailable: needs adam-robotics")
+    rows = {row["name"]: row for row in list_plugins(registry, check=True)}
+    assert rows["ur5"]["status"].startswith("unavailable: needs adam-robotics")
+    assert rows["double_integrator"]["status"] == "ok"
 
 
 def test_without_example_robot_data_the_ur5_names_the_extra(monkeypatch) -> None:
     monkeypatch.setattr(ud, "example_robot_data_dir", lambda: None)
     registry = plugins.build_registry(plugins.create_plugin_manager(autoload=False))
     assert "example-robot-data" in registry.systems["ur5"].unavailable
-    assert registry.systems["manipulator_3dof"].default_system is not None
+    assert registry.systems["manipulator_3dof"].unavailable == ""
+    assert registry.check_system("manipulator_3dof").n == 6
     with pytest.raises(PluginOptionError, match=r"example-robot-data is not installed .*cacto\[robots\]"):
         robots.URDF.build(options(robots.URDF, urdf=robots.UR5_URDF))
 
@@ -343,6 +348,9 @@ def test_without_adam_a_robot_config_is_one_line_naming_the_extra_and_exit_2(mon
         raise ud.PluginUnavailableError(f"needs adam-robotics: install the robots extra, {ud.ROBOTS_EXTRA}")
 
     monkeypatch.setattr(ud, "require_adam", missing)
+    monkeypatch.setattr(
+        ud, "adam_missing", lambda: f"needs adam-robotics: install the robots extra, {ud.ROBOTS_EXTRA}"
+    )
     plugins.clear_registry_cache()
     try:
         result = CliRunner().invoke(app, ["solve", str(PLUGINS / "ur5.yaml"), "--x0", ",".join(["0"] * 12)])
