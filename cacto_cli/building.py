@@ -7,7 +7,6 @@ one line naming the config key (``system.dt``, ``cost.goal``).
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Mapping
 from typing import Any, Protocol
 
@@ -27,6 +26,7 @@ from cacto_cli.contracts import (
     validate_system,
 )
 from cacto_cli.errors import ConfigError, UserInputError
+from cacto_cli.plugin_options import OptionError
 from cacto_cli.plugins import one_line, suggest
 from cacto_cli.settings import PluginSettings
 
@@ -42,7 +42,7 @@ class PluginLookup(Protocol):
 
 
 def _changed_options(plugin: SystemPlugin | CostPlugin, options: Mapping[str, Any]) -> list[str]:
-    defaults = plugin.options
+    defaults = plugin.defaults()
     return [k for k, v in options.items() if k not in defaults or defaults[k] != v]
 
 
@@ -80,8 +80,8 @@ def build_system(choice: PluginSettings, plugins: PluginLookup, source: str) -> 
     owner = plugins.owner("system", choice.name)
     options = dict(choice.options)
     try:
-        built = plugin.build(copy.deepcopy(options))
-    except PluginOptionError as exc:
+        built = plugin.build(plugin.build_input(options))
+    except (PluginOptionError, OptionError) as exc:
         raise ConfigError(source, f"system.{exc.key}", exc.message) from None
     except PluginUnavailableError as exc:
         raise UserInputError(f"system {choice.name!r} is not available: {exc}") from None
@@ -106,8 +106,8 @@ def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, so
     owner = plugins.owner("cost", choice.name)
     options = dict(choice.options)
     try:
-        built = plugin.build(system, copy.deepcopy(options))
-    except PluginOptionError as exc:
+        built = plugin.build(system, plugin.build_input(options))
+    except (PluginOptionError, OptionError) as exc:
         raise ConfigError(source, f"cost.{exc.key}", exc.message) from None
     except PluginUnavailableError as exc:
         raise UserInputError(f"cost {choice.name!r} is not available: {exc}") from None

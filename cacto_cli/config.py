@@ -18,6 +18,7 @@ from typing import Any
 
 import yaml
 
+from cacto_cli import plugin_options
 from cacto_cli.building import PluginLookup, build_cost, build_regions, build_system
 from cacto_cli.contracts import Cost, Region, System
 from cacto_cli.errors import ConfigError, UserInputError
@@ -142,9 +143,17 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
 
 
 def _validate_plugin_section(
-    source: str, section: str, raw: Mapping[str, Any], options: Mapping[str, Any]
+    source: str, section: str, raw: Mapping[str, Any], options: Mapping[str, Any] | type
 ) -> dict[str, Any]:
-    """A plugin's options: its defaults, overridden by the configured values of the same type."""
+    """A plugin's options: its defaults, overridden by the configured values, checked by its schema
+    (or, for options declared as a mapping, against the type of each default)."""
+    if plugin_options.is_schema(options):
+        given = {k: v for k, v in raw.items() if k != "name"}
+        try:
+            return plugin_options.resolve(options, given)  # type: ignore[arg-type]
+        except plugin_options.OptionError as exc:
+            raise ConfigError(source, f"{section}.{exc.key}", exc.message) from None
+    assert isinstance(options, Mapping)
     out = copy.deepcopy(dict(options))
     for key, value in raw.items():
         if key == "name":

@@ -12,6 +12,7 @@ from the ``system:`` or ``cost:`` section of the YAML configuration.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -19,6 +20,8 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
+
+from cacto_cli import plugin_options
 
 
 class PluginOptionError(ValueError):
@@ -148,8 +151,10 @@ class SystemPlugin:
 
     name: str
     description: str
-    options: Mapping[str, Any]
-    build: Callable[[Mapping[str, Any]], System]
+    # The options: a dataclass type (a schema, see cacto_cli.plugin_options; build gets an instance)
+    # or a mapping of defaults whose types are the options' types (build gets a mapping).
+    options: Mapping[str, Any] | type
+    build: Callable[[Any], System]
     # A cheap check, run without building, of what keeps the system from being used here (a missing
     # optional dependency): the reason, or "" when it can be used.
     availability: Callable[[], str] | None = None
@@ -158,6 +163,25 @@ class SystemPlugin:
     state_names: tuple[str, ...] = ()
     control_names: tuple[str, ...] = ()
 
+    @property
+    def schema(self) -> type | None:
+        """The options' schema (a dataclass type), or None for options declared as a mapping."""
+        return self.options if plugin_options.is_schema(self.options) else None  # type: ignore[return-value]
+
+    def defaults(self) -> dict[str, Any]:
+        """Every option's default in stored form (a fresh copy)."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.schema_defaults(schema)
+        return copy.deepcopy(dict(self.options))  # type: ignore[arg-type]
+
+    def build_input(self, options: Mapping[str, Any]) -> Any:
+        """What ``build`` receives for resolved options: an instance of the schema, or a mapping."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.typed(schema, options)
+        return copy.deepcopy(dict(options))
+
 
 @dataclass(frozen=True)
 class CostPlugin:
@@ -165,9 +189,32 @@ class CostPlugin:
 
     name: str
     description: str
-    options: Mapping[str, Any]
-    build: Callable[[System, Mapping[str, Any]], Cost]
+    options: Mapping[str, Any] | type
+    build: Callable[[System, Any], Cost]
     availability: Callable[[], str] | None = None
+
+    @property
+    def schema(self) -> type | None:
+        """The options' schema (a dataclass type), or None for options declared as a mapping."""
+        return self.options if plugin_options.is_schema(self.options) else None  # type: ignore[return-value]
+
+    def defaults(self) -> dict[str, Any]:
+        """Every option's default in stored form (a fresh copy)."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.schema_defaults(schema)
+        return copy.deepcopy(dict(self.options))  # type: ignore[arg-type]
+
+    def build_input(self, options: Mapping[str, Any]) -> Any:
+        """What ``build`` receives for resolved options: an instance of the schema, or a mapping."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.typed(schema, options)
+        return copy.deepcopy(dict(options))
+
+
+# An output of any number of rows (the end effector: a position of any dimension).
+ANY_ROWS = -1
 
 
 def _function_shape_check(fn: Any, label: str, inputs: list[int], outputs: list[int]) -> None:
@@ -182,7 +229,11 @@ def _function_shape_check(fn: Any, label: str, inputs: list[int], outputs: list[
         if fn.size_in(i) != (size, 1):
             raise PluginContractError(f"{label} input {i} must have shape ({size}, 1), got {fn.size_in(i)}")
     for i, size in enumerate(outputs):
-        if fn.size_out(i) != (size, 1):
+        if size == ANY_ROWS:
+            rows, cols = fn.size_out(i)
+            if rows < 1 or cols != 1:
+                raise PluginContractError(f"{label} output {i} must be a column (k, 1), got {fn.size_out(i)}")
+        elif fn.size_out(i) != (size, 1):
             raise PluginContractError(f"{label} output {i} must have shape ({size}, 1), got {fn.size_out(i)}")
 
 
@@ -205,7 +256,7 @@ def validate_system(system: Any) -> System:
     if n == 0 or m == 0:
         raise PluginContractError("state_names and control_names must not be empty")
     _function_shape_check(system.dynamics, "dynamics", [n, m], [n])
-    _function_shape_check(system.end_effector, "end_effector", [n], [2])
+    _function_shape_check(system.end_effector, "end_effector", [n], [ANY_ROWS])
     low = _vector(system.sampling_low, n, "sampling_low")
     high = _vector(system.sampling_high, n, "sampling_high")
     control_max = _vector(system.control_max, m, "control_max")

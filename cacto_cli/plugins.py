@@ -205,7 +205,7 @@ class Registry:
             plugin = self.system(name)
             owner = self.owner("system", name)
             try:
-                system = validate_system(plugin.build(default_options(plugin)))
+                system = validate_system(plugin.build(plugin.build_input(plugin.defaults())))
                 check_declared_names(plugin, system)
                 self._checked[key] = system
             except PluginUnavailableError as exc:
@@ -218,13 +218,6 @@ class Registry:
                     f"{owner}: system {name!r} failed to build: {type(exc).__name__}: {one_line(str(exc))}"
                 ) from None
         return self._checked[key]
-
-
-def default_options(plugin: SystemPlugin | CostPlugin) -> dict[str, Any]:
-    """A plugin's options with their defaults (a copy the build may keep)."""
-    import copy
-
-    return copy.deepcopy(dict(plugin.options))
 
 
 def one_line(text: str) -> str:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
@@ -10,47 +10,14 @@ import numpy as np
 
 from cacto_cli import hookimpl
 from cacto_cli.contracts import Cost, CostPlugin, PluginOptionError, System
+from cacto_cli.plugin_options import option
+from cacto_cli.settings import POSITIVE
 
 
 def softplus(z: Any, alpha: float) -> Any:
     """log(1 + e^{αz})/α, written so that large αz does not overflow."""
     az = alpha * z
     return (ca.fmax(az, 0) + ca.log1p(ca.exp(-ca.fabs(az)))) / alpha
-
-
-def _number(options: Mapping[str, Any], key: str, positive: bool = False) -> float:
-    value = options[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PluginOptionError(key, f"must be a number, got {value!r}")
-    if positive and not value > 0:
-        raise PluginOptionError(key, f"must be > 0, got {value!r}")
-    return float(value)
-
-
-def _pair(value: Any, key: str) -> tuple[float, float]:
-    if (
-        not isinstance(value, (list, tuple))
-        or len(value) != 2
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-    ):
-        raise PluginOptionError(key, f"must be a list of two numbers, got {value!r}")
-    return float(value[0]), float(value[1])
-
-
-def _obstacles(options: Mapping[str, Any]) -> list[tuple[float, float, float, float]]:
-    raw = options["obstacles"]
-    if not isinstance(raw, list):
-        raise PluginOptionError("obstacles", f"must be a list, got {type(raw).__name__}")
-    out = []
-    for i, item in enumerate(raw):
-        key = f"obstacles[{i}]"
-        if not isinstance(item, dict) or set(item) != {"center", "a", "b"}:
-            raise PluginOptionError(key, "must be a mapping with exactly the keys center, a, b")
-        cx, cy = _pair(item["center"], f"{key}.center")
-        a = _number(item, "a", positive=True)
-        b = _number(item, "b", positive=True)
-        out.append((cx, cy, a, b))
-    return out
 
 
 def control_effort(u: Any, control_max: np.ndarray, w_u: float) -> Any:
@@ -62,19 +29,47 @@ def control_effort(u: Any, control_max: np.ndarray, w_u: float) -> Any:
     return w_u * total
 
 
-def build_reach_avoid(system: System, options: Mapping[str, Any]) -> Cost:
+@dataclass(frozen=True)
+class Obstacle:
+    """An ellipse obstacle: its centre and its full axes along x (a) and y (b)."""
+
+    center: tuple[float, float] = option(help="centre (x, y)")
+    a: float = option(help="full axis along x", rule=POSITIVE)
+    b: float = option(help="full axis along y", rule=POSITIVE)
+
+
+@dataclass(frozen=True)
+class ReachAvoidOptions:
+    """The options of ``reach_avoid`` (the paper's l(x, u) with its weights)."""
+
+    goal: tuple[float, float] = option((-7.0, 0.0), "goal p_g of the end effector")
+    obstacles: list[Obstacle] = option(
+        [Obstacle((-2.0, 0.0), 6.0, 10.0), Obstacle((3.0, 4.0), 12.0, 4.0), Obstacle((3.0, -4.0), 12.0, 4.0)],
+        "ellipse obstacles, each {center: [x, y], a: full axis along x, b: full axis along y}",
+    )
+    w_d: float = option(100.0, "weight of the squared distance to the goal")
+    w_p: float = option(5e5, "depth of the valley around the goal")
+    w_ob: float = option(5e6, "weight of each obstacle")
+    w_u: float = option(10.0, "weight of the control effort; the bound penalty has weight 1/w_u", POSITIVE)
+    alpha: float = option(50.0, "softplus sharpness of the obstacles", POSITIVE)
+    alpha2: float = option(5.0, "softplus sharpness of the valley", POSITIVE)
+    c: float = option(0.1, "smoothing of the valley", POSITIVE)
+    c_prime: float = option(0.1, "offset of the valley")
+    scale: float = option(1e-5, "factor on the whole cost", POSITIVE)
+
+
+def build_reach_avoid(system: System, options: ReachAvoidOptions) -> Cost:
     """Reach the goal p_g, avoid ellipse obstacles, limit control effort (paper eq. for l(x, u))."""
-    gx, gy = _pair(options["goal"], "goal")
-    obstacles = _obstacles(options)
-    w_d = _number(options, "w_d")
-    w_p = _number(options, "w_p")
-    w_ob = _number(options, "w_ob")
-    w_u = _number(options, "w_u", positive=True)
-    alpha = _number(options, "alpha", positive=True)
-    alpha2 = _number(options, "alpha2", positive=True)
-    c = _number(options, "c", positive=True)
-    c_prime = _number(options, "c_prime")
-    scale = _number(options, "scale", positive=True)
+    gx, gy = options.goal
+    obstacles = [(o.center[0], o.center[1], o.a, o.b) for o in options.obstacles]
+    w_d, w_p, w_ob, w_u = options.w_d, options.w_p, options.w_ob, options.w_u
+    alpha, alpha2, c, c_prime, scale = (
+        options.alpha,
+        options.alpha2,
+        options.c,
+        options.c_prime,
+        options.scale,
+    )
 
     def position_cost(px: Any, py: Any) -> Any:
         dx, dy = px - gx, py - gy
@@ -118,16 +113,24 @@ def build_reach_avoid(system: System, options: Mapping[str, Any]) -> Cost:
     return Cost("reach_avoid", running, terminal, draw=draw, landscape=landscape)
 
 
-def build_three_minima(system: System, options: Mapping[str, Any]) -> Cost:
+@dataclass(frozen=True)
+class ThreeMinimaOptions:
+    """The options of ``three_minima``."""
+
+    centers: list[float] = option([-3.0, 0.0, 3.0], "centres of the Gaussian wells")
+    depths: list[float] = option([1.0, 2.0, 3.0], "depth of each well (as many as centers)")
+    width: float = option(0.7, "standard deviation of every well", POSITIVE)
+    bowl: float = option(0.05, "curvature of the quadratic bowl")
+    w_u: float = option(0.1, "weight of the control effort; the bound penalty has weight 1/w_u", POSITIVE)
+    scale: float = option(1.0, "factor on the whole cost", POSITIVE)
+
+
+def build_three_minima(system: System, options: ThreeMinimaOptions) -> Cost:
     """1-D landscape with three Gaussian wells of different depth on a shallow bowl, plus effort."""
-    centers = options["centers"]
-    depths = options["depths"]
-    if not (isinstance(centers, list) and isinstance(depths, list) and len(centers) == len(depths)):
+    centers, depths = options.centers, options.depths
+    if len(centers) != len(depths):
         raise PluginOptionError("depths", "centers and depths must be lists of the same length")
-    width = _number(options, "width", positive=True)
-    bowl = _number(options, "bowl")
-    w_u = _number(options, "w_u", positive=True)
-    scale = _number(options, "scale", positive=True)
+    width, bowl, w_u, scale = options.width, options.bowl, options.w_u, options.scale
 
     def state_cost(px: Any) -> Any:
         wells = 0
@@ -160,37 +163,14 @@ def build_three_minima(system: System, options: Mapping[str, Any]) -> Cost:
 REACH_AVOID = CostPlugin(
     name="reach_avoid",
     description="reach a goal, avoid ellipse obstacles, penalize control effort",
-    options={
-        "goal": [-7.0, 0.0],
-        "obstacles": [
-            {"center": [-2.0, 0.0], "a": 6.0, "b": 10.0},
-            {"center": [3.0, 4.0], "a": 12.0, "b": 4.0},
-            {"center": [3.0, -4.0], "a": 12.0, "b": 4.0},
-        ],
-        "w_d": 100.0,
-        "w_p": 5e5,
-        "w_ob": 5e6,
-        "w_u": 10.0,
-        "alpha": 50.0,
-        "alpha2": 5.0,
-        "c": 0.1,
-        "c_prime": 0.1,
-        "scale": 1e-5,
-    },
+    options=ReachAvoidOptions,
     build=build_reach_avoid,
 )
 
 THREE_MINIMA = CostPlugin(
     name="three_minima",
     description="1-D cost with three local minima of different depth (toy problem)",
-    options={
-        "centers": [-3.0, 0.0, 3.0],
-        "depths": [1.0, 2.0, 3.0],
-        "width": 0.7,
-        "bowl": 0.05,
-        "w_u": 0.1,
-        "scale": 1.0,
-    },
+    options=ThreeMinimaOptions,
     build=build_three_minima,
 )
 

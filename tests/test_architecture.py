@@ -195,6 +195,7 @@ LAYERS = {
     "cacto_cli.errors": 0,
     "cacto_cli.settings": 0,
     "cacto_cli.contracts": 0,
+    "cacto_cli.plugin_options": 0,
     "cacto_cli.storage": 0,
     "cacto_cli.progress": 0,
     "cacto_cli.files": 0,
@@ -212,6 +213,7 @@ LAYERS = {
     "cacto_cli.run_dir": 3,
     # 4: use cases: training, evaluation, export
     "cacto_cli.learning.trainer": 4,
+    "cacto_cli.testing": 4,
     "cacto_cli.evaluation": 4,
     "cacto_cli.export": 4,
     "cacto_cli.study": 4,

@@ -45,8 +45,8 @@ def build_problem(system_name: str, cost_name: str, monkeypatch: pytest.MonkeyPa
         except UserInputError as exc:  # a robot whose optional dependencies are missing
             pytest.skip(str(exc))
         cost_plugin = registry.cost(cost_name)
-    system = validate_system(system_plugin.build(dict(system_plugin.options)))
-    cost = validate_cost(cost_plugin.build(system, dict(cost_plugin.options)), system)
+    system = validate_system(system_plugin.build(system_plugin.build_input(system_plugin.defaults())))
+    cost = validate_cost(cost_plugin.build(system, cost_plugin.build_input(cost_plugin.defaults())), system)
     return OptimalControlProblem(system, cost)
 
 

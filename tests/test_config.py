@@ -108,8 +108,8 @@ def test_defaults_fill_in(tmp_path: Path) -> None:
         for key, spec in fields.items():
             assert data[section][key] == spec.default, f"{section}.{key}"
     registry = get_registry()
-    assert data["system"] == {"name": "double_integrator", **registry.system("double_integrator").options}
-    assert data["cost"] == {"name": "reach_avoid", **registry.cost("reach_avoid").options}
+    assert data["system"] == {"name": "double_integrator", **registry.system("double_integrator").defaults()}
+    assert data["cost"] == {"name": "reach_avoid", **registry.cost("reach_avoid").defaults()}
     assert loaded.system.horizon == 200
     assert "hard" in loaded.regions
 
@@ -243,7 +243,7 @@ BAD_CASES = {
     ),
     "wrong-type-bool-flag": ("networks:\n  embed_angles: 1\n", ["networks.embed_angles", "true or false"]),
     "bad-choice": ("networks:\n  critic_type: sin\n", ["networks.critic_type", "did you mean 'sine'"]),
-    "bad-plugin-value": ("cost:\n  goal: [1]\n", ["cost.goal", "two numbers"]),
+    "bad-plugin-value": ("cost:\n  goal: [1]\n", ["cost.goal", "a list of 2 numbers"]),
     "unknown-system": ("system:\n  name: double_integrater\n", ["system.name", "'double_integrator'"]),
     "unknown-cost": ("cost:\n  name: reach_avoud\n", ["cost.name", "did you mean 'reach_avoid'"]),
     "malformed-region": (

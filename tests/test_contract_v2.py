@@ -287,3 +287,192 @@ def test_a_builtin_config_does_not_import_the_robot_dependencies() -> None:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert out.stdout.strip() == "[]"
+
+
+# --- options typed by a schema: nested values checked by the framework ----------------------------
+
+OBSTACLE_CASES = {
+    "negative-axis": ("{center: [0, 0], a: -1, b: 2}", "cost.obstacles[0].a: must be > 0, got -1"),
+    "not-a-number": ("{center: [0, 0], a: x, b: 2}", "cost.obstacles[0].a: expected a number, got 'x'"),
+    "unknown-key": (
+        "{center: [0, 0], a: 1, b: 2, radius: 3}",
+        "cost.obstacles[0].radius: unknown key",
+    ),
+    "missing-key": ("{center: [0, 0], a: 1}", "cost.obstacles[0].b: missing"),
+    "short-center": (
+        "{center: [0], a: 1, b: 2}",
+        "cost.obstacles[0].center: expected a list of 2 numbers, got [0]",
+    ),
+    "not-a-mapping": ("3", "cost.obstacles[0]: expected a mapping, got 3"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(OBSTACLE_CASES))
+def test_nested_options_are_checked_by_the_schema(tmp_path, case: str) -> None:
+    item, expected = OBSTACLE_CASES[case]
+    config = tmp_path / "c.yaml"
+    config.write_text(
+        f"system:\n  name: double_integrator\ncost:\n  name: reach_avoid\n  obstacles:\n    - {item}\n"
+    )
+    with pytest.raises(UserInputError) as info:
+        load_config(config)
+    assert str(info.value) == f"{config}: {expected}"
+    # At the command line: exit 2, that line.
+    result = CliRunner().invoke(cli(), ["solve", str(config), "--x0", "1,0,0,0"])
+    assert result.exit_code == 2
+    assert result.stderr.strip() == f"error: {config}: {expected}"
+
+
+def test_schema_options_keep_the_stored_form_and_reach_build_typed(tmp_path) -> None:
+    from cacto_plugins.costs import Obstacle, ReachAvoidOptions
+
+    config = tmp_path / "c.yaml"
+    config.write_text(
+        "system:\n  name: double_integrator\n  horizon: 10\ncost:\n  name: reach_avoid\n  w_d: 50\n"
+        "  obstacles:\n    - {center: [1, 2], a: 6, b: 10}\n"
+    )
+    loaded = load_config(config)
+    cost = loaded.data["cost"]
+    # Stored as written (a hash of an existing run does not move), top-level floats as floats.
+    assert cost["obstacles"] == [{"center": [1, 2], "a": 6, "b": 10}]
+    assert isinstance(cost["w_d"], float) and cost["w_d"] == 50.0
+    options = {k: v for k, v in cost.items() if k != "name"}
+    typed = plugins.get_registry().cost("reach_avoid").build_input(options)
+    assert isinstance(typed, ReachAvoidOptions)
+    assert typed.obstacles == [Obstacle((1.0, 2.0), 6.0, 10.0)] and typed.goal == (-7.0, 0.0)
+    # The cost built from it is the one of the same obstacle given as floats.
+    config.write_text(config.read_text().replace("[1, 2], a: 6, b: 10", "[1.0, 2.0], a: 6.0, b: 10.0"))
+    again = load_config(config)
+    x, u = np.array([1.5, 2.5, 0.0, 0.0]), np.array([0.1, 0.2])
+    assert float(again.cost.running(x, u)) == float(loaded.cost.running(x, u))
+
+
+def test_systems_name_shows_schema_options_with_types_and_help() -> None:
+    result = CliRunner().invoke(cli(), ["systems", "reach_avoid", "--json"])
+    assert result.exit_code == 0, result.output
+    detail = json.loads(result.stdout)
+    assert detail["kind"] == "cost" and detail["provider"].startswith("cacto_plugins.costs (cacto ")
+    assert detail["options"]["w_u"] == {
+        "default": 10.0,
+        "type": "float",
+        "rule": "> 0",
+        "help": "weight of the control effort; the bound penalty has weight 1/w_u",
+    }
+    assert detail["options"]["obstacles"]["type"] == "list of Obstacle"
+    assert detail["options"]["goal"]["type"] == "(float, float)"
+
+
+# --- cacto_cli.testing: the contract test for plugin authors --------------------------------------
+
+EXAMPLE = REPO / "examples" / "plugin-pendulum"
+
+
+def _double_integrator_with(dynamics_of) -> object:
+    """The built-in double integrator whose dynamics ``dynamics_of(system)`` replaces."""
+    import dataclasses
+
+    from cacto_plugins.systems import DOUBLE_INTEGRATOR
+
+    def build(options):
+        system = DOUBLE_INTEGRATOR.build(options)
+        return dataclasses.replace(system, dynamics=dynamics_of(system))
+
+    return dataclasses.replace(DOUBLE_INTEGRATOR, build=build)
+
+
+def test_the_contract_test_catches_a_wrong_jacobian() -> None:
+    import casadi as ca
+
+    from cacto_cli.testing import ContractViolation, check_system
+
+    def with_wrong_jacobian(system):
+        # The right values, with a hand-written Jacobian that has 0.5 where dt = 0.05 belongs.
+        x, u, out = ca.MX.sym("x", 4), ca.MX.sym("u", 2), ca.MX.sym("out", 4)
+        a = np.eye(4)
+        a[0, 2] = a[1, 3] = 0.5
+        b = np.vstack([np.zeros((2, 2)), 0.05 * np.eye(2)])
+        jac = ca.Function(
+            "jac_f", [x, u, out], [ca.DM(a), ca.DM(b)], ["x", "u", "out_o0"], ["jac_o0_x", "jac_o0_u"]
+        )
+        options = {"custom_jacobian": jac, "jac_penalty": 0, "never_inline": True}
+        return ca.Function("f", [x, u], [system.dynamics(x, u)], ["x", "u"], ["o0"], options)
+
+    plugin = _double_integrator_with(with_wrong_jacobian)
+    with pytest.raises(ContractViolation) as info:
+        check_system(plugin)
+    message = str(info.value)
+    assert message.startswith("dynamics: ∂dynamics/∂x[0, 2] from its own derivative (MX) is 0.5, ")
+    assert "finite differences give 0.05" in message
+    # The same system with CasADi's own derivative passes.
+    from cacto_plugins.systems import DOUBLE_INTEGRATOR
+
+    assert check_system(DOUBLE_INTEGRATOR).n == 4
+
+
+def test_the_contract_test_catches_dynamics_not_finite_inside_the_box() -> None:
+    import casadi as ca
+
+    from cacto_cli.testing import ContractViolation, check_system
+
+    def with_sqrt(system):
+        x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+        return ca.Function("f", [x, u], [system.dynamics(x, u) + ca.sqrt(x[0])])  # NaN for x < 0
+
+    with pytest.raises(ContractViolation, match=r"dynamics is not finite at x=\[-"):
+        check_system(_double_integrator_with(with_sqrt))
+
+
+def test_the_contract_test_catches_a_failing_solve() -> None:
+    import dataclasses
+
+    import casadi as ca
+
+    from cacto_cli.contracts import Cost
+    from cacto_cli.testing import ContractViolation, check_short_solve
+    from cacto_plugins.systems import DOUBLE_INTEGRATOR
+
+    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    unbounded = Cost(
+        "unbounded", ca.Function("l", [x, u], [-u[0] - ca.sumsqr(x)]), ca.Function("l_T", [x], [0])
+    )
+    with pytest.raises(ContractViolation, match=r"a 5-step solve of 'double_integrator' with 'unbounded'"):
+        check_short_solve(dataclasses.replace(system, horizon=5), unbounded, 5)
+
+
+def test_the_example_plugin_passes_its_contract_tests(monkeypatch) -> None:
+    import importlib.util
+
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:
+        monkeypatch.delitem(sys.modules, name)
+    spec = importlib.util.spec_from_file_location("example_contract", EXAMPLE / "tests" / "test_contract.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.PENDULUM.schema is not None  # the example is the v2 one of this tree
+    for cls in (module.TestPendulumContract, module.TestHeavyPendulumContract):
+        case = cls()
+        case.test_system_contract()
+        case.test_cost_contract()
+        case.test_short_solve()
+    module.test_check_plugin_reports_what_it_checked()
+
+
+def test_an_end_effector_of_any_dimension_is_accepted() -> None:
+    import dataclasses
+
+    import casadi as ca
+
+    from cacto_cli.contracts import validate_system
+    from cacto_cli.evaluation.plotting import end_effector_path
+    from cacto_plugins.systems import DOUBLE_INTEGRATOR
+
+    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())
+    x = ca.SX.sym("x", 4)
+    for rows in (1, 3):
+        p = ca.Function("p", [x], [x[0:rows]])
+        built = validate_system(dataclasses.replace(system, end_effector=p))
+        states = np.arange(8.0).reshape(2, 4)
+        expected = states[:, :2] if rows == 3 else np.column_stack([states[:, 0], np.zeros(2)])
+        np.testing.assert_array_equal(end_effector_path(built, states), expected)

@@ -29,12 +29,12 @@ REACH_AVOID_DEFAULTS = {
 
 def build_system(name: str) -> System:
     plugin = get_registry().system(name)
-    return plugin.build(dict(plugin.options))
+    return plugin.build(plugin.build_input(plugin.defaults()))
 
 
 def build_cost(name: str, system: System, **overrides) -> Cost:
     plugin = get_registry().cost(name)
-    return validate_cost(plugin.build(system, {**plugin.options, **overrides}), system)
+    return validate_cost(plugin.build(system, plugin.build_input({**plugin.defaults(), **overrides})), system)
 
 
 def value(fn: ca.Function, *args) -> float:

@@ -250,9 +250,9 @@ BAD_PLUGINS = {
         {"dynamics": "ca.vertcat(x[0], x[1])"},
         "system 'fake_system' refused: dynamics output 0 must have shape (3, 1), got (2, 1)",
     ),
-    "end-effector-wrong-size": (
-        {"end_effector": "x"},
-        "system 'fake_system' refused: end_effector output 0 must have shape (2, 1), got (3, 1)",
+    "end-effector-not-a-column": (
+        {"end_effector": "ca.horzcat(x[0:2], x[0:2])"},
+        "system 'fake_system' refused: end_effector output 0 must be a column (k, 1), got (2, 2)",
     ),
     "dynamics-not-finite": (
         {"dynamics": "ca.vertcat(x[0] / (x[1] - x[1]), x[1], x[2])"},

@@ -11,6 +11,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
+from cacto_cli import plugin_options
 from cacto_cli.commands._app import app, run_command
 from cacto_cli.errors import UserInputError
 from cacto_cli.plugins import Registered, Registry, get_registry, suggest
@@ -33,7 +34,7 @@ def _checked(registry: Registry, entry: Registered, check: bool) -> tuple[Any, s
 
 def _dimensions(entry: Registered, system: Any) -> str:
     if entry.kind == "cost":
-        return f"{len(entry.plugin.options)} options" if entry.plugin is not None else "-"
+        return f"{len(entry.plugin.defaults())} options" if entry.plugin is not None else "-"
     if system is not None:
         return f"n={system.n} m={system.m} dt={system.dt:g} T={system.horizon}"
     plugin = entry.plugin
@@ -42,7 +43,7 @@ def _dimensions(entry: Registered, system: Any) -> str:
     parts = []
     if plugin.state_names and plugin.control_names:  # type: ignore[union-attr]
         parts.append(f"n={len(plugin.state_names)} m={len(plugin.control_names)}")  # type: ignore[union-attr]
-    options = plugin.options
+    options = plugin.defaults()
     if isinstance(options.get("dt"), (int, float)):
         parts.append(f"dt={options['dt']:g}")
     if isinstance(options.get("horizon"), int):
@@ -98,6 +99,17 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _options(plugin: Any) -> dict[str, dict[str, Any]]:
+    """Each option: its default and, for options typed by a schema, its type, rule and help."""
+    schema = plugin.schema
+    if schema is None:
+        return {key: {"default": _plain(value)} for key, value in plugin.defaults().items()}
+    return {
+        spec.name: {"default": spec.default, "type": spec.type, "rule": spec.rule, "help": spec.help}
+        for spec in plugin_options.describe(schema)
+    }
+
+
 def describe_plugin(name: str, registry: Registry | None = None) -> dict[str, Any]:
     """One system or cost in detail: provider, options with defaults and, for a system built with
     them, its state and control names, angle states, time grid, sampling box, limits and regions."""
@@ -115,7 +127,7 @@ def describe_plugin(name: str, registry: Registry | None = None) -> dict[str, An
         "kind": kind,
         "description": plugin.description,
         "provider": str(entry.provider),
-        "options": {key: _plain(value) for key, value in plugin.options.items()},
+        "options": _options(plugin),
     }
     if kind == "system":
         system = registry.check_system(name)
@@ -152,10 +164,12 @@ def _print_detail(detail: dict[str, Any]) -> None:
     console.print(f"[bold]{detail['name']}[/bold] ({detail['kind']}): {detail['description']}")
     console.print(f"provided by {detail['provider']}")
     table = Table(title="options (section `" + detail["kind"] + ":`)")
-    table.add_column("option")
-    table.add_column("default")
-    for key, value in detail["options"].items():
-        table.add_row(key, json.dumps(value))
+    for column in ("option", "default", "type", "allowed", "meaning"):
+        table.add_column(column, overflow="fold")
+    for key, spec in detail["options"].items():
+        table.add_row(
+            key, json.dumps(spec["default"]), spec.get("type", ""), spec.get("rule", ""), spec.get("help", "")
+        )
     console.print(table)
     if detail["kind"] != "system":
         return

@@ -34,10 +34,14 @@ def save(fig: Any, path: str | Path) -> Path:
 
 
 def end_effector_path(system: System, states: np.ndarray) -> np.ndarray:
-    """End-effector positions p(x_t) for a trajectory (T, n) -> (T, 2), in one mapped call."""
+    """End-effector positions p(x_t) for a trajectory (T, n) -> (T, 2), in one mapped call: the first
+    two components of p (a 1-D p is drawn on the line y = 0)."""
     states = np.atleast_2d(np.asarray(states, dtype=float))
     mapped = system.end_effector.map(states.shape[0])
-    return np.asarray(mapped(states.T)).T
+    positions = np.atleast_2d(np.asarray(mapped(states.T))).T
+    if positions.shape[1] == 1:
+        positions = np.hstack([positions, np.zeros_like(positions)])
+    return positions[:, :2]
 
 
 def draw_landscape(ax: Any, cost: Cost, xlim: tuple[float, float], ylim: tuple[float, float]) -> Any:

@@ -5,59 +5,64 @@ cacto finds this module through the entry point in ``pyproject.toml``::
     [project.entry-points.cacto]
     pendulum = "cacto_pendulum.plugin"
 
-and calls the two hooks below. Each returns plugin descriptions: a name, the options with their
-defaults (which also fix each option's type for the YAML loader) and a ``build`` function.
+and calls the two hooks below. Each returns plugin descriptions: a name, the options as a schema
+(a dataclass: type, default, rule and help of each; cacto checks a configuration against it and
+``build`` receives an instance) and a ``build`` function. ``tests/test_contract.py`` runs cacto's
+contract test (``cacto_cli.testing``) on both.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
 import cacto_cli
-from cacto_cli.contracts import Cost, CostPlugin, PluginOptionError, Region, System, SystemPlugin
+from cacto_cli.contracts import (
+    Cost,
+    CostPlugin,
+    PluginOptionError,
+    Region,
+    System,
+    SystemPlugin,
+    check_sampling_box,
+)
+from cacto_cli.plugin_options import option
+from cacto_cli.settings import NON_NEGATIVE, POSITIVE, Rule
+
+AT_LEAST_TWO = Rule(">= 2", lambda v: v >= 2, "≥ 2")
 
 # --- the system ------------------------------------------------------------------------------------
 
 
-def _positive(options: Mapping[str, Any], key: str) -> float:
-    value = float(options[key])
-    if not value > 0:
-        raise PluginOptionError(key, f"must be > 0, got {value}")
-    return value
+@dataclass(frozen=True)
+class PendulumOptions:
+    """The ``system:`` options of ``pendulum``: cacto checks each against its type and rule."""
+
+    dt: float = option(0.05, "time step (s)", POSITIVE)
+    horizon: int = option(100, "steps T of an episode", AT_LEAST_TWO)
+    mass: float = option(1.0, "pole mass m (kg)", POSITIVE)
+    length: float = option(1.0, "pole length l (m)", POSITIVE)
+    gravity: float = option(9.81, "gravity g (m/s²)")
+    damping: float = option(0.1, "viscous damping b at the pivot", NON_NEGATIVE)
+    sampling_low: tuple[float, float] = option((-math.pi, -6.0), "lower corner of the box of initial (θ, ω)")
+    sampling_high: tuple[float, float] = option((math.pi, 6.0), "upper corner of the box of initial (θ, ω)")
+    control_max: tuple[float] = option((5.0,), "torque limit (N·m)")
 
 
-def _vector(options: Mapping[str, Any], key: str, size: int) -> np.ndarray:
-    value = np.asarray(options[key], dtype=float)
-    if value.shape != (size,):
-        raise PluginOptionError(key, f"must be a list of {size} numbers, got {options[key]!r}")
-    return value
-
-
-def build_pendulum(options: Mapping[str, Any]) -> System:
+def build_pendulum(options: PendulumOptions) -> System:
     """Damped pendulum, θ = 0 hanging down, torque at the pivot; semi-implicit Euler.
 
     θ̈ = (τ − b·ω − m·g·l·sin θ) / (m·l²);  ω⁺ = ω + dt·θ̈;  θ⁺ = θ + dt·ω⁺.
     """
-    dt = _positive(options, "dt")
-    mass = _positive(options, "mass")
-    length = _positive(options, "length")
-    gravity = float(options["gravity"])
-    damping = float(options["damping"])
-    if damping < 0:
-        raise PluginOptionError("damping", f"must be >= 0, got {damping}")
-    horizon = options["horizon"]
-    if not isinstance(horizon, int) or horizon < 2:
-        raise PluginOptionError("horizon", f"must be an integer >= 2, got {horizon!r}")
-    low = _vector(options, "sampling_low", 2)
-    high = _vector(options, "sampling_high", 2)
-    if np.any(low >= high):
-        raise PluginOptionError("sampling_high", "must be greater than sampling_low in every component")
-    control_max = _vector(options, "control_max", 1)
+    dt, mass, length = options.dt, options.mass, options.length
+    gravity, damping, horizon = options.gravity, options.damping, options.horizon
+    low, high = np.asarray(options.sampling_low), np.asarray(options.sampling_high)
+    control_max = np.asarray(options.control_max)
+    check_sampling_box(low, high)  # the framework's rule, named by option
     if control_max[0] <= 0:
         raise PluginOptionError("control_max", "must be positive")
 
@@ -98,25 +103,28 @@ def build_pendulum(options: Mapping[str, Any]) -> System:
 PENDULUM = SystemPlugin(
     name="pendulum",
     description="damped pendulum (theta, omega), pivot torque, semi-implicit Euler",
-    options={
-        "dt": 0.05,
-        "horizon": 100,
-        "mass": 1.0,
-        "length": 1.0,
-        "gravity": 9.81,
-        "damping": 0.1,
-        "sampling_low": [-math.pi, -6.0],
-        "sampling_high": [math.pi, 6.0],
-        "control_max": [5.0],
-    },
+    options=PendulumOptions,
     build=build_pendulum,
+    state_names=("theta", "omega"),
+    control_names=("tau",),
 )
 
 
 # --- the cost --------------------------------------------------------------------------------------
 
 
-def build_tip_target(system: System, options: Mapping[str, Any]) -> Cost:
+@dataclass(frozen=True)
+class TipTargetOptions:
+    """The ``cost:`` options of ``tip_target``."""
+
+    goal: tuple[float, float] = option((0.0, 1.0), "target point p_g of the end effector")
+    w_p: float = option(1.0, "weight of the squared distance to the target")
+    w_u: float = option(0.01, "weight of the normalized control effort")
+    w_T: float = option(10.0, "weight of the terminal distance")
+    scale: float = option(1.0, "factor on the whole cost", POSITIVE)
+
+
+def build_tip_target(system: System, options: TipTargetOptions) -> Cost:
     """Bring the end-effector p(x) to a target point with little effort.
 
     l(x, u) = s·(w_p‖p(x) − p_g‖² + Σ_j [w_u (u_j/u_max,j)² + (u_j/u_max,j)^10])
@@ -124,10 +132,8 @@ def build_tip_target(system: System, options: Mapping[str, Any]) -> Cost:
 
     Written against the contract only (end_effector and control_max), so it works for any system.
     """
-    goal = np.asarray(options["goal"], dtype=float)
-    if goal.shape != (2,):
-        raise PluginOptionError("goal", f"must be a list of two numbers, got {options['goal']!r}")
-    w_p, w_u, w_t, scale = (float(options[k]) for k in ("w_p", "w_u", "w_T", "scale"))
+    goal = np.asarray(options.goal, dtype=float)
+    w_p, w_u, w_t, scale = options.w_p, options.w_u, options.w_T, options.scale
     x = ca.SX.sym("x", system.n)
     u = ca.SX.sym("u", system.m)
     distance2 = ca.sumsqr(system.end_effector(x) - ca.DM(goal))
@@ -145,7 +151,7 @@ def build_tip_target(system: System, options: Mapping[str, Any]) -> Cost:
 TIP_TARGET = CostPlugin(
     name="tip_target",
     description="end-effector to a target point, quadratic effort and a steep |u/u_max|^10 bound",
-    options={"goal": [0.0, 1.0], "w_p": 1.0, "w_u": 0.01, "w_T": 10.0, "scale": 1.0},
+    options=TipTargetOptions,
     build=build_tip_target,
 )
 
