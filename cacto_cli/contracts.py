@@ -45,6 +45,18 @@ class PluginUnavailableError(Exception):
     """
 
 
+# The version of this contract, as the hooks' ``context`` reports it.
+CONTRACT_VERSION = 2
+
+
+@dataclass(frozen=True)
+class PluginContext:
+    """What the registration hooks are called with: the host's version and the contract version."""
+
+    cacto_version: str
+    contract_version: int = CONTRACT_VERSION
+
+
 # The keys of a region in a configuration's ``evaluation.regions``.
 REGION_KEYS = frozenset({"axes", "low", "high", "mesh", "fixed", "sampled", "seed", "t0"})
 
@@ -135,14 +147,30 @@ class System:
 
 
 @dataclass(frozen=True)
+class CostTerm:
+    """One named, weighted term of a cost: weight · running(x, u) and/or weight · terminal(x)."""
+
+    name: str
+    weight: float
+    running: ca.Function | None = None
+    terminal: ca.Function | None = None
+
+
+@dataclass(frozen=True)
 class Cost:
-    """Running cost l(x, u) and terminal cost l_T(x) as CasADi functions of the system's state."""
+    """Running cost l(x, u) and terminal cost l_T(x) as CasADi functions of the system's state.
+
+    ``terms``, when given, is the cost as a sum of named weighted terms (see
+    :class:`cacto_cli.cost_terms.CostSum`): ``running`` = Σ weight·term.running and ``terminal`` =
+    Σ weight·term.terminal, which the contract checks.
+    """
 
     name: str
     running: ca.Function
     terminal: ca.Function
     draw: Callable[[Any], None] | None = None
     landscape: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
+    terms: tuple[CostTerm, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -360,4 +388,29 @@ def validate_cost(cost: Any, system: System) -> Cost:
             raise PluginContractError(
                 f"{label} is not finite at the sample point of system {system.name!r} ({named})"
             )
+    if cost.terms:
+        validate_cost_terms(cost, system, x, u)
     return cost
+
+
+def validate_cost_terms(cost: Cost, system: System, x: np.ndarray, u: np.ndarray) -> None:
+    """Each term has the right shapes, and the weighted sums are the running and terminal costs."""
+    names = [t.name for t in cost.terms]
+    if len(set(names)) != len(names):
+        raise PluginContractError(f"cost terms must have distinct names, got {names}")
+    running, terminal = 0.0, 0.0
+    for term in cost.terms:
+        if term.running is not None:
+            _function_shape_check(term.running, f"term {term.name!r} (running)", [system.n, system.m], [1])
+            running += term.weight * float(term.running(x, u))
+        if term.terminal is not None:
+            _function_shape_check(term.terminal, f"term {term.name!r} (terminal)", [system.n], [1])
+            terminal += term.weight * float(term.terminal(x))
+    for label, total, value in (
+        ("running", running, float(cost.running(x, u))),
+        ("terminal", terminal, float(cost.terminal(x))),
+    ):
+        if not math.isclose(total, value, rel_tol=1e-9, abs_tol=1e-12):
+            raise PluginContractError(
+                f"the weighted {label} terms sum to {total:.12g}, the {label} cost is {value:.12g}"
+            )

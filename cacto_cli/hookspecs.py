@@ -13,27 +13,29 @@ from __future__ import annotations
 
 import pluggy
 
-from cacto_cli.contracts import CostPlugin, SystemPlugin
+from cacto_cli.contracts import CostPlugin, PluginContext, SystemPlugin
 
 hookspec = pluggy.HookspecMarker("cacto")
 
 
 @hookspec
-def cacto_register_systems() -> list[SystemPlugin]:
+def cacto_register_systems(context: PluginContext) -> list[SystemPlugin]:
     """Return the systems this plugin provides, as :class:`cacto_cli.contracts.SystemPlugin`.
 
-    Each system is built from its options (the ``system:`` section of a config, minus ``name``) and
-    must return a :class:`cacto_cli.contracts.System`. It is built with its default options and
-    checked when the plugin is loaded; a system that fails the checks is refused with its name.
+    ``context`` says which cacto and which contract version call the hook; an implementation may
+    leave the argument out (pluggy passes only the arguments it names). Each system is built from
+    its options (the ``system:`` section of a config, minus ``name``) when a configuration uses it,
+    and checked then; a system that fails is refused with its name, nothing else is affected.
     """
     raise NotImplementedError  # a specification: plugins implement it
 
 
 @hookspec
-def cacto_register_costs() -> list[CostPlugin]:
+def cacto_register_costs(context: PluginContext) -> list[CostPlugin]:
     """Return the costs this plugin provides, as :class:`cacto_cli.contracts.CostPlugin`.
 
-    Each cost is built for a system from its options (the ``cost:`` section of a config, minus
-    ``name``) and must return a :class:`cacto_cli.contracts.Cost` with running and terminal costs.
+    Each cost is built for the system a configuration pairs it with, from its options (the
+    ``cost:`` section of a config, minus ``name``), and must return a
+    :class:`cacto_cli.contracts.Cost` with running and terminal costs for that system.
     """
     raise NotImplementedError  # a specification: plugins implement it

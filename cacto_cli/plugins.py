@@ -30,6 +30,7 @@ import pluggy
 from cacto_cli import hookimpl, hookspecs
 from cacto_cli.contracts import (
     CostPlugin,
+    PluginContext,
     PluginContractError,
     PluginOptionError,
     PluginUnavailableError,
@@ -252,6 +253,12 @@ def _distribution_of(module_name: str) -> tuple[str, str]:
     return "-", "-"
 
 
+def _context() -> PluginContext:
+    import cacto_cli
+
+    return PluginContext(cacto_cli.__version__)
+
+
 def _builtin_provider(module_name: str) -> Provider:
     import cacto_cli
 
@@ -347,13 +354,14 @@ def _register_items(
     table: dict[str, Registered],
     refused: list[Registered],
 ) -> None:
-    """Call one hook module by module, so that each item is attributed and a failure stays local."""
+    """Call one hook through ``pm.hook``, module by module (a subset caller holding one module), so
+    that each item is attributed to its module and a failure stays local to it."""
     pm = loaded.pm
     for impl in getattr(pm.hook, hook_name).get_hookimpls():
         provider = _provider_of(loaded, impl.plugin)
         others = [p for p in pm.get_plugins() if p is not impl.plugin]
         try:
-            results = pm.subset_hook_caller(hook_name, remove_plugins=others)()
+            results = pm.subset_hook_caller(hook_name, remove_plugins=others)(context=_context())
         except Exception as exc:
             reason = f"{hook_name}() raised {one_line(repr_error(exc))}"
             loaded.broken.append(BrokenModule(provider, reason))

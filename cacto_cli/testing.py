@@ -253,6 +253,15 @@ def check_cost(
         cost.running, [[x, u] for x, u in zip(xs, us, strict=True)], "running cost", ("x", "u"), rtol, atol
     )
     terminal = check_jacobians(cost.terminal, [[x] for x in xs], "terminal cost", ("x",), rtol, atol)
+    for term in cost.terms:  # each named term on its own, so that a failure names the term
+        if term.running is not None:
+            label = f"cost term {term.name!r}"
+            check_jacobians(
+                term.running, [[x, u] for x, u in zip(xs, us, strict=True)], label, ("x", "u"), rtol, atol
+            )
+        if term.terminal is not None:
+            label = f"terminal cost term {term.name!r}"
+            check_jacobians(term.terminal, [[x] for x in xs], label, ("x",), rtol, atol)
     if report is not None:
         report.cost = cost
         report.gradient_error = max(running, terminal)

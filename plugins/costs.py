@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -9,7 +10,8 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import hookimpl
-from cacto_cli.contracts import Cost, CostPlugin, PluginOptionError, System
+from cacto_cli.contracts import Cost, CostPlugin, CostTerm, PluginOptionError, System
+from cacto_cli.cost_terms import control_limit_penalty
 from cacto_cli.plugin_options import option
 from cacto_cli.settings import POSITIVE
 
@@ -56,6 +58,64 @@ class ReachAvoidOptions:
     c: float = option(0.1, "smoothing of the valley", POSITIVE)
     c_prime: float = option(0.1, "offset of the valley")
     scale: float = option(1e-5, "factor on the whole cost", POSITIVE)
+
+
+def _state_function(system: System, of_position: Callable[[Any], Any]) -> ca.Function:
+    """(x, u) → of_position(p(x)), a running term of the end effector's position p."""
+    x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
+    return ca.Function("term", [x, u], [of_position(system.end_effector(x))])
+
+
+def _terminal_function(system: System, of_position: Callable[[Any], Any]) -> ca.Function:
+    """x → of_position(p(x)), the same term at the end of the horizon."""
+    x = ca.SX.sym("x", system.n)
+    return ca.Function("term_T", [x], [of_position(system.end_effector(x))])
+
+
+def _effort(system: System) -> ca.Function:
+    x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
+    return ca.Function("control_effort", [x, u], [ca.sumsqr(u)])
+
+
+def reach_avoid_terms(system: System, options: ReachAvoidOptions) -> tuple[CostTerm, ...]:
+    """The terms of ``reach_avoid`` with their weights (the cost is their weighted sum; its
+    running and terminal functions are written as one expression, which these only decompose)."""
+    gx, gy, c, c_prime = options.goal[0], options.goal[1], options.c, options.c_prime
+
+    def distance(px: Any, py: Any) -> Any:
+        return (px - gx) ** 2 + (py - gy) ** 2
+
+    def valley(px: Any, py: Any) -> Any:
+        dx, dy = px - gx, py - gy
+        valley_arg = ca.sqrt(dx**2 + c) - c_prime + ca.sqrt(dy**2 + c) - c_prime - 2 * np.sqrt(c)
+        return -softplus(-valley_arg, options.alpha2)
+
+    def obstacles(px: Any, py: Any) -> Any:
+        total: Any = 0
+        for o in options.obstacles:
+            inside = (px - o.center[0]) ** 2 / (o.a / 2) ** 2 + (py - o.center[1]) ** 2 / (o.b / 2) ** 2 - 1
+            total = total + softplus(-inside, options.alpha)
+        return total
+
+    scale = options.scale
+    weighted = (
+        ("goal_distance", options.w_d, distance),
+        ("goal_valley", options.w_p, valley),
+        ("obstacles", options.w_ob, obstacles),
+    )
+    terms = [
+        CostTerm(
+            name,
+            scale * weight,
+            _state_function(system, lambda p, fn=fn: fn(p[0], p[1])),
+            _terminal_function(system, lambda p, fn=fn: fn(p[0], p[1])),
+        )
+        for name, weight, fn in weighted
+    ]
+    terms.append(CostTerm("control_effort", scale * options.w_u, _effort(system)))
+    # w_u · w_b with w_b = 1/w_u: the framework's penalty with weight 1 (before the scale).
+    terms.append(CostTerm("control_limit", scale, control_limit_penalty(system)))
+    return tuple(terms)
 
 
 def build_reach_avoid(system: System, options: ReachAvoidOptions) -> Cost:
@@ -110,7 +170,14 @@ def build_reach_avoid(system: System, options: ReachAvoidOptions) -> Cost:
             ax.add_patch(Ellipse((cx, cy), a, b, fill=False, edgecolor="black", linewidth=1.2))
         ax.plot([gx], [gy], marker="*", color="gold", markersize=14, markeredgecolor="black")
 
-    return Cost("reach_avoid", running, terminal, draw=draw, landscape=landscape)
+    return Cost(
+        "reach_avoid",
+        running,
+        terminal,
+        draw=draw,
+        landscape=landscape,
+        terms=reach_avoid_terms(system, options),
+    )
 
 
 @dataclass(frozen=True)
@@ -157,7 +224,17 @@ def build_three_minima(system: System, options: ThreeMinimaOptions) -> Cost:
         values = landscape_fn.map(int(np.size(px_grid)))(np.ravel(px_grid)[None, :])
         return np.asarray(values).reshape(shape)
 
-    return Cost("three_minima", running, terminal, landscape=landscape)
+    terms = (
+        CostTerm(
+            "state",
+            scale,
+            _state_function(system, lambda p: state_cost(p[0])),
+            _terminal_function(system, lambda p: state_cost(p[0])),
+        ),
+        CostTerm("control_effort", scale * w_u, _effort(system)),
+        CostTerm("control_limit", scale, control_limit_penalty(system)),
+    )
+    return Cost("three_minima", running, terminal, landscape=landscape, terms=terms)
 
 
 REACH_AVOID = CostPlugin(

@@ -196,6 +196,7 @@ LAYERS = {
     "cacto_cli.settings": 0,
     "cacto_cli.contracts": 0,
     "cacto_cli.plugin_options": 0,
+    "cacto_cli.cost_terms": 0,
     "cacto_cli.storage": 0,
     "cacto_cli.progress": 0,
     "cacto_cli.files": 0,

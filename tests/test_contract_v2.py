@@ -476,3 +476,92 @@ def test_an_end_effector_of_any_dimension_is_accepted() -> None:
         states = np.arange(8.0).reshape(2, 4)
         expected = states[:, :2] if rows == 3 else np.column_stack([states[:, 0], np.zeros(2)])
         np.testing.assert_array_equal(end_effector_path(built, states), expected)
+
+
+def test_hooks_get_a_context_and_may_leave_it_out(tmp_path, monkeypatch) -> None:
+    source = """
+from cacto_cli import hookimpl
+from cacto_cli.contracts import SystemPlugin
+
+SEEN = []
+
+
+def build(options):
+    raise AssertionError
+
+
+@hookimpl
+def cacto_register_systems(context):
+    SEEN.append(context)
+    return [SystemPlugin(f"ctx_v{context.contract_version}", "named by the context", {}, build)]
+"""
+    install(tmp_path, monkeypatch, source, "v2_context", "context")
+    registry = plugins.get_registry()
+    import cacto_cli
+
+    module = sys.modules["v2_context"]
+    assert [c.cacto_version for c in module.SEEN] == [cacto_cli.__version__]
+    assert "ctx_v2" in registry.systems
+    assert "dubins" in registry.systems  # the built-ins' hooks take no argument
+
+
+# --- a cost as a sum of named weighted terms ------------------------------------------------------
+
+
+def test_cost_sum_with_the_framework_control_limit_penalty() -> None:
+    import casadi as ca
+
+    from cacto_cli.contracts import validate_cost
+    from cacto_cli.cost_terms import CostSum
+    from cacto_plugins.systems import DOUBLE_INTEGRATOR
+
+    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())  # control_max = (2, 2)
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    speed = ca.Function("speed", [x, u], [ca.sumsqr(x[2:4])])
+    position = ca.Function("position", [x], [ca.sumsqr(x[0:2])])
+    cost = (
+        CostSum(system)
+        .add("speed", speed, weight=0.5)
+        .add("position", weight=3.0, terminal=position)
+        .add_control_limit_penalty(weight=2.0)
+        .build("mine")
+    )
+    validate_cost(cost, system)
+    assert [t.name for t in cost.terms] == ["speed", "position", "control_limit"]
+    xv, uv = np.array([1.0, 2.0, 3.0, 4.0]), np.array([1.0, -4.0])
+    assert float(cost.running(xv, uv)) == pytest.approx(0.5 * 25.0 + 2.0 * (0.5**10 + 2.0**10), rel=1e-14)
+    assert float(cost.terminal(xv)) == pytest.approx(3.0 * 5.0, rel=1e-14)
+    with pytest.raises(Exception, match="added twice"):
+        CostSum(system).add("speed", speed).add("speed", speed)
+
+
+def test_terms_that_do_not_sum_to_the_cost_are_refused() -> None:
+    import dataclasses
+
+    from cacto_cli.contracts import CostTerm, PluginContractError, validate_cost
+    from cacto_cli.cost_terms import control_limit_penalty
+    from cacto_plugins.costs import REACH_AVOID
+    from cacto_plugins.systems import DUBINS
+
+    system = DUBINS.build(DUBINS.defaults())
+    cost = REACH_AVOID.build(system, REACH_AVOID.build_input(REACH_AVOID.defaults()))
+    assert [t.name for t in cost.terms] == [
+        "goal_distance", "goal_valley", "obstacles", "control_effort", "control_limit",
+    ]  # fmt: skip
+    validate_cost(cost, system)
+    extra = CostTerm("extra", 1.0, control_limit_penalty(system))
+    with pytest.raises(PluginContractError, match="the weighted running terms sum to"):
+        validate_cost(dataclasses.replace(cost, terms=(*cost.terms, extra)), system)
+
+
+def test_builtin_cost_terms_sum_to_the_cost_over_the_box() -> None:
+    loaded = load_config(REPO / "plugins" / "dubins.yaml")
+    system, cost = loaded.system, loaded.cost
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        x = rng.uniform(system.sampling_low, system.sampling_high)
+        u = rng.uniform(-2 * system.control_max, 2 * system.control_max)
+        running = sum(t.weight * float(t.running(x, u)) for t in cost.terms if t.running is not None)
+        terminal = sum(t.weight * float(t.terminal(x)) for t in cost.terms if t.terminal is not None)
+        assert running == pytest.approx(float(cost.running(x, u)), rel=1e-12, abs=1e-12)
+        assert terminal == pytest.approx(float(cost.terminal(x)), rel=1e-12, abs=1e-12)
