@@ -36,7 +36,17 @@ from typing import Any, Literal
 
 from cacto_cli.settings import Rule
 
-__all__ = ["OptionError", "OptionSpec", "describe", "is_schema", "option", "schema_defaults", "typed"]
+__all__ = [
+    "OptionError",
+    "OptionSpec",
+    "as_options",
+    "describe",
+    "is_schema",
+    "option",
+    "resolve",
+    "schema_defaults",
+    "typed",
+]
 
 NUMBER = (int, float)
 
@@ -241,6 +251,14 @@ def _instance(schema: type, value: Mapping[str, Any], prefix: str) -> Any:
 def typed(schema: type, options: Mapping[str, Any]) -> Any:
     """The section's options (stored form) as an instance of the schema, every value checked."""
     return _instance(schema, options, "")
+
+
+def as_options(schema: type, options: Any) -> Any:
+    """``options`` as an instance of ``schema``: as it is, or a mapping (defaults filled in) checked
+    and converted, for a ``build`` called directly with a dict."""
+    if isinstance(options, schema):
+        return options
+    return typed(schema, {**schema_defaults(schema), **dict(options)})
 
 
 def resolve(schema: type, raw: Mapping[str, Any]) -> dict[str, Any]:

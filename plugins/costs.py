@@ -12,7 +12,7 @@ import numpy as np
 from cacto_cli import hookimpl
 from cacto_cli.contracts import Cost, CostPlugin, CostTerm, PluginOptionError, System
 from cacto_cli.cost_terms import control_limit_penalty
-from cacto_cli.plugin_options import option
+from cacto_cli.plugin_options import as_options, option
 from cacto_cli.settings import POSITIVE
 
 
@@ -120,6 +120,7 @@ def reach_avoid_terms(system: System, options: ReachAvoidOptions) -> tuple[CostT
 
 def build_reach_avoid(system: System, options: ReachAvoidOptions) -> Cost:
     """Reach the goal p_g, avoid ellipse obstacles, limit control effort (paper eq. for l(x, u))."""
+    options = as_options(ReachAvoidOptions, options)
     gx, gy = options.goal
     obstacles = [(o.center[0], o.center[1], o.a, o.b) for o in options.obstacles]
     w_d, w_p, w_ob, w_u = options.w_d, options.w_p, options.w_ob, options.w_u
@@ -194,6 +195,7 @@ class ThreeMinimaOptions:
 
 def build_three_minima(system: System, options: ThreeMinimaOptions) -> Cost:
     """1-D landscape with three Gaussian wells of different depth on a shallow bowl, plus effort."""
+    options = as_options(ThreeMinimaOptions, options)
     centers, depths = options.centers, options.depths
     if len(centers) != len(depths):
         raise PluginOptionError("depths", "centers and depths must be lists of the same length")

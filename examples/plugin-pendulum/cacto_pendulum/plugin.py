@@ -30,7 +30,7 @@ from cacto_cli.contracts import (
     SystemPlugin,
     check_sampling_box,
 )
-from cacto_cli.plugin_options import option
+from cacto_cli.plugin_options import as_options, option
 from cacto_cli.settings import NON_NEGATIVE, POSITIVE, Rule
 
 AT_LEAST_TWO = Rule(">= 2", lambda v: v >= 2, "≥ 2")
@@ -58,6 +58,7 @@ def build_pendulum(options: PendulumOptions) -> System:
 
     θ̈ = (τ − b·ω − m·g·l·sin θ) / (m·l²);  ω⁺ = ω + dt·θ̈;  θ⁺ = θ + dt·ω⁺.
     """
+    options = as_options(PendulumOptions, options)  # also when called with a dict
     dt, mass, length = options.dt, options.mass, options.length
     gravity, damping, horizon = options.gravity, options.damping, options.horizon
     low, high = np.asarray(options.sampling_low), np.asarray(options.sampling_high)
@@ -132,6 +133,7 @@ def build_tip_target(system: System, options: TipTargetOptions) -> Cost:
 
     Written against the contract only (end_effector and control_max), so it works for any system.
     """
+    options = as_options(TipTargetOptions, options)
     goal = np.asarray(options.goal, dtype=float)
     w_p, w_u, w_t, scale = options.w_p, options.w_u, options.w_T, options.scale
     x = ca.SX.sym("x", system.n)
