@@ -7,6 +7,7 @@ import json
 import os
 import re
 import signal
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -183,6 +184,43 @@ def test_a_second_invocation_trains_and_solves_nothing(
     assert {p["state"] for p in record["planned"]} == {"finished"}
     assert _snapshot(tiny_study["out"]) == before
     assert len(record["runs"]) == 4
+
+
+def test_one_study_at_a_time_per_directory_and_a_stale_lock_is_taken_over(tiny_study: dict[str, Any]) -> None:
+    lock = tiny_study["out"] / ".study.lock"
+    lock.write_text(f"{os.getppid()}\n")  # a live process: another study on this directory
+    result = CliRunner().invoke(app, ["study", str(tiny_study["path"])])
+    assert result.exit_code == 2
+    assert f"another cacto study (pid {os.getppid()}) is running" in result.stderr
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    lock.write_text(f"{dead.pid}\n")  # its process is gone: the lock is stale
+    result = CliRunner().invoke(app, ["study", str(tiny_study["path"]), "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["trained"] == [] and not lock.exists()
+
+
+def test_a_stopped_study_exits_130_or_143_with_the_command_to_continue(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import cacto_cli.commands.study as command
+
+    path = write_study(tmp_path)
+
+    def stopped_in_training(spec: Any, *_args: Any) -> StudyOutcome:
+        return StudyOutcome(spec, [], [], stopped_by_signal=signal.SIGTERM, stopped_in=tmp_path / "run")
+
+    def interrupted_in_an_evaluation(*_args: Any) -> StudyOutcome:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(command, "run_study", stopped_in_training)
+    result = CliRunner().invoke(app, ["study", str(path)])
+    assert result.exit_code == 143
+    assert f"continue with: cacto study {path}" in result.stderr
+    monkeypatch.setattr(command, "run_study", interrupted_in_an_evaluation)
+    result = CliRunner().invoke(app, ["study", str(path), "--out", str(tmp_path / "o")])
+    assert result.exit_code == 130
+    assert f"continue with: cacto study {path} --out {tmp_path / 'o'}" in result.stderr
 
 
 def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path: Path) -> None:

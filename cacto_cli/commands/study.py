@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cacto_cli.commands._app import app, run_command
+from cacto_cli.errors import Terminated
 from cacto_cli.progress import set_verbose
 from cacto_cli.study.runner import StudyOutcome, run_study
 from cacto_cli.study.spec import load_study
@@ -78,12 +79,17 @@ def study_command(
     into the study directory.
     """
     set_verbose(verbose)
-    outcome = run_command(study, path, list(only or []), workers, dry_run, out)
+    again = f"cacto study {path}" + (f" --out {out}" if out is not None else "")
+    try:
+        outcome = run_command(study, path, list(only or []), workers, dry_run, out)
+    except KeyboardInterrupt as exc:  # outside training (an evaluation): what was solved is cached
+        typer.echo(f"study stopped; continue with: {again}", err=True)
+        raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None
     console = Console(width=max(170, Console().width))
     if outcome.stopped_by_signal is not None:
         typer.echo(
             f"study stopped while training {outcome.stopped_in} (its checkpoint is written); "
-            f"continue with: cacto study {path}" + (f" --out {out}" if out is not None else ""),
+            f"continue with: {again}",
             err=True,
         )
         raise typer.Exit(130 if outcome.stopped_by_signal == signal.SIGINT else 143)

@@ -23,6 +23,7 @@ from cacto_cli.learning.reporting import Reporter
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import check_workers
 from cacto_cli.study.evaluate import RunEvaluation, evaluate_run
+from cacto_cli.study.lock import study_lock
 from cacto_cli.study.runs import FINISHED, PlannedRun, plan_runs, train_run
 from cacto_cli.study.spec import StudySpec
 from cacto_cli.study.summary import (
@@ -106,25 +107,38 @@ def run_study(
     if workers is not None:
         check_workers(workers)
     selected = [spec.variant(name).name for name in only] if only else [v.name for v in spec.variants]
-    plans = plan_runs(spec)
-    outcome = StudyOutcome(spec, plans, selected, dry_run)
     if dry_run:
-        return outcome
-    _check_training_possible(spec, plans, selected)
+        return StudyOutcome(spec, plan_runs(spec), selected, dry_run=True)
+    # Every run directory and the training settings checked before the study directory is created.
+    _check_training_possible(spec, plan_runs(spec), selected)
     out = ensure_dir(spec.out)
-    outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
+    with study_lock(out):
+        # Planned again under the lock: another invocation may have moved the runs on meanwhile.
+        outcome = StudyOutcome(spec, plan_runs(spec), selected)
+        outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
+        evaluations = _train_and_evaluate(outcome, workers, reporter, progress)
+        if outcome.stopped_by_signal is None:
+            _summarize(outcome, evaluations)
+    return outcome
+
+
+def _train_and_evaluate(
+    outcome: StudyOutcome, workers: int | None, reporter: Reporter, progress: str
+) -> dict[tuple[str, int], RunEvaluation]:
+    """Each run in turn: trained unless finished (or not selected), then evaluated if finished."""
+    spec, plans = outcome.spec, outcome.plans
     evaluations: dict[tuple[str, int], RunEvaluation] = {}
     for k, planned in enumerate(plans, start=1):
         label = f"[{k}/{len(plans)}] {planned.variant} seed {planned.seed}"
         finished = planned.state == FINISHED
-        if not finished and planned.variant in selected:
+        if not finished and planned.variant in outcome.selected:
             reporter.line(f"{label}: {planned.action()} in {planned.path}")
             trained = train_run(planned, workers, reporter)
             outcome.trained.append((planned.variant, planned.seed))
             if trained.stopped_by_signal is not None:
                 outcome.stopped_by_signal = trained.stopped_by_signal
                 outcome.stopped_in = planned.path
-                return outcome
+                return evaluations
             finished = trained.finished
         if not finished:
             reporter.line(f"{label}: not finished, left out of the summary")
@@ -134,8 +148,7 @@ def run_study(
         evaluation = evaluate_run(RunDir.open(planned.path), spec.evaluation, checkpoints, workers, progress)
         evaluations[(planned.variant, planned.seed)] = evaluation
         outcome.solved_grids += evaluation.solved_grids
-    _summarize(outcome, evaluations)
-    return outcome
+    return evaluations
 
 
 def _check_training_possible(spec: StudySpec, plans: Sequence[PlannedRun], selected: Sequence[str]) -> None:
