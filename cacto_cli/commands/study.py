@@ -53,7 +53,7 @@ def _summary_table(outcome: StudyOutcome) -> Table:
 
 @app.command("study")
 def study_command(
-    path: Path = typer.Argument(..., help="The study file (YAML).", show_default=False),
+    path: Path = typer.Argument(..., help="The study file (YAML).", metavar="STUDY.yaml", show_default=False),
     only: list[str] = typer.Option(
         None,
         "--only",
