@@ -7,10 +7,12 @@ one line naming the config key (``system.dt``, ``cost.goal``).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, Protocol
 
 from cacto_cli.contracts import (
+    MAX_GRID_POINTS,
     REGION_KEYS,
     Cost,
     CostPlugin,
@@ -23,9 +25,12 @@ from cacto_cli.contracts import (
     validate_region,
     validate_system,
 )
-from cacto_cli.errors import ConfigError
+from cacto_cli.errors import ConfigError, brief
 from cacto_cli.plugins import suggest
 from cacto_cli.settings import PluginSettings
+
+# The longest horizon (time steps) of a system: a TO problem of more stages needs gigabytes per solver.
+MAX_HORIZON = 10_000
 
 
 class PluginLookup(Protocol):
@@ -36,15 +41,30 @@ class PluginLookup(Protocol):
     def cost(self, name: str) -> CostPlugin: ...
 
 
+def exc_text(exc: BaseException) -> str:
+    """An exception as ``Type: message`` on one line, at most 200 characters."""
+    text = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 def build_system(choice: PluginSettings, plugins: PluginLookup, source: str) -> System:
     """The system of ``choice`` built with its options and checked against the contract."""
     plugin = plugins.system(choice.name)
     try:
-        return validate_system(plugin.build(dict(choice.options)))
+        system = validate_system(plugin.build(dict(choice.options)))
     except PluginOptionError as exc:
         raise ConfigError(source, f"system.{exc.key}", exc.message) from None
     except PluginContractError as exc:
         raise ConfigError(source, "system", str(exc)) from None
+    except Exception as exc:  # a plugin that fails on these options instead of saying why
+        raise ConfigError(
+            source, "system", f"{choice.name!r} cannot be built with these options ({exc_text(exc)})"
+        ) from None
+    if system.horizon > MAX_HORIZON:
+        key = "system.horizon" if "horizon" in choice.options else "system"
+        message = f"a horizon of {system.horizon} steps is more than the {MAX_HORIZON} cacto supports"
+        raise ConfigError(source, key, message)
+    return system
 
 
 def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, source: str) -> Cost:
@@ -56,34 +76,90 @@ def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, so
         raise ConfigError(source, f"cost.{exc.key}", exc.message) from None
     except PluginContractError as exc:
         raise ConfigError(source, "cost", str(exc)) from None
+    except Exception as exc:  # a plugin that fails on these options instead of saying why
+        raise ConfigError(
+            source, "cost", f"{choice.name!r} cannot be built with these options ({exc_text(exc)})"
+        ) from None
 
 
-def build_region(source: str, name: str, raw: Any, state_names: tuple[str, ...]) -> Region:
-    """A region of ``evaluation.regions`` checked against the system's state names."""
+def _finite(source: str, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ConfigError(source, key, f"expected a finite number, got {brief(value)}")
+    return float(value)
+
+
+def _finite_list(source: str, key: str, value: Any, size: int) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != size:
+        raise ConfigError(
+            source, key, f"expected a list of {size} numbers (one per axis), got {brief(value)}"
+        )
+    return tuple(_finite(source, f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+def _state_names(source: str, key: str, value: Any, state_names: tuple[str, ...]) -> None:
+    if value not in state_names:
+        raise ConfigError(source, key, f"unknown state {brief(value)}{suggest(str(value), state_names)}")
+
+
+def build_region(
+    source: str, name: str, raw: Any, state_names: tuple[str, ...], dt: float, horizon: int
+) -> Region:
+    """A region of ``evaluation.regions``, every value checked against the system and named by its key."""
     key = f"evaluation.regions.{name}"
     if not isinstance(raw, dict):
         raise ConfigError(source, key, "expected a mapping")
     for k in raw:
         if k not in REGION_KEYS:
-            raise ConfigError(source, f"{key}.{k}", f"unknown key{suggest(k, REGION_KEYS)}")
+            raise ConfigError(source, f"{key}.{k}", f"unknown key{suggest(str(k), REGION_KEYS)}")
     for k in ("axes", "low", "high", "mesh"):
         if k not in raw:
             raise ConfigError(source, f"{key}.{k}", "missing")
-    try:
-        sampled = {s: (float(lo), float(hi)) for s, (lo, hi) in (raw.get("sampled") or {}).items()}
-        region = Region(
-            name=name,
-            axes=tuple(str(a) for a in raw["axes"]),
-            low=tuple(float(v) for v in raw["low"]),
-            high=tuple(float(v) for v in raw["high"]),
-            mesh=float(raw["mesh"]),
-            fixed={k: float(v) for k, v in (raw.get("fixed") or {}).items()},
-            sampled=sampled,
-            seed=int(raw.get("seed", 0)),
-            t0=float(raw.get("t0", 0.0)),
+    axes = raw["axes"]
+    if not isinstance(axes, list) or not 1 <= len(axes) <= 2:
+        raise ConfigError(
+            source, f"{key}.axes", f"expected a list of one or two state names, got {brief(axes)}"
         )
-    except (TypeError, ValueError, AttributeError) as exc:
-        raise ConfigError(source, key, f"malformed region ({exc})") from None
+    for i, axis in enumerate(axes):
+        _state_names(source, f"{key}.axes[{i}]", axis, state_names)
+    low = _finite_list(source, f"{key}.low", raw["low"], len(axes))
+    high = _finite_list(source, f"{key}.high", raw["high"], len(axes))
+    for i, (lo, hi) in enumerate(zip(low, high, strict=True)):
+        if lo > hi:
+            raise ConfigError(source, f"{key}.high[{i}]", f"must be >= low[{i}] = {lo:g}, got {hi:g}")
+    mesh = _finite(source, f"{key}.mesh", raw["mesh"])
+    if mesh <= 0:
+        raise ConfigError(source, f"{key}.mesh", f"must be > 0, got {mesh:g}")
+    fixed_raw, sampled_raw = raw.get("fixed") or {}, raw.get("sampled") or {}
+    for k, table in (("fixed", fixed_raw), ("sampled", sampled_raw)):
+        if not isinstance(table, dict):
+            raise ConfigError(source, f"{key}.{k}", f"expected a mapping of state names, got {brief(table)}")
+        for state in table:
+            _state_names(source, f"{key}.{k}", state, state_names)
+    fixed = {str(s): _finite(source, f"{key}.fixed.{s}", v) for s, v in fixed_raw.items()}
+    sampled = {}
+    for state, pair in sampled_raw.items():
+        lo, hi = _finite_list(source, f"{key}.sampled.{state}", pair, 2)
+        if lo > hi:
+            raise ConfigError(source, f"{key}.sampled.{state}", f"low {lo:g} > high {hi:g}")
+        sampled[str(state)] = (lo, hi)
+    seed = raw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+        raise ConfigError(source, f"{key}.seed", f"expected an integer in [0, 2**32), got {brief(seed)}")
+    t0 = _finite(source, f"{key}.t0", raw.get("t0", 0.0))
+    steps = t0 / dt
+    if abs(steps - round(steps)) > 1e-6 or not 0 <= round(steps) <= horizon - 1:
+        raise ConfigError(
+            source,
+            f"{key}.t0",
+            f"must be a multiple of dt = {dt:g} in [0, {(horizon - 1) * dt:g}], got {t0:g}",
+        )
+    region = Region(name, tuple(axes), low, high, mesh, fixed, sampled, seed, t0)
+    if region.point_count() > MAX_GRID_POINTS:
+        raise ConfigError(
+            source,
+            f"{key}.mesh",
+            f"{mesh:g} gives {region.point_count()} points, more than {MAX_GRID_POINTS}",
+        )
     try:
         validate_region(region, state_names)
     except PluginContractError as exc:
@@ -95,5 +171,5 @@ def build_regions(system: System, configured: Mapping[str, Any], source: str) ->
     """The system's own regions plus those the configuration adds."""
     regions = dict(system.regions)
     for name, raw in configured.items():
-        regions[name] = build_region(source, str(name), raw, system.state_names)
+        regions[name] = build_region(source, str(name), raw, system.state_names, system.dt, system.horizon)
     return regions

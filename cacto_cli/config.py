@@ -20,7 +20,8 @@ import yaml
 
 from cacto_cli.building import PluginLookup, build_cost, build_regions, build_system
 from cacto_cli.contracts import Cost, Region, System
-from cacto_cli.errors import ConfigError, UserInputError
+from cacto_cli.errors import ConfigError, UserInputError, brief
+from cacto_cli.files import atomic_write_text
 from cacto_cli.plugins import get_registry, suggest
 from cacto_cli.settings import (
     PLUGIN_SECTIONS,
@@ -67,12 +68,32 @@ def _type_ok(value: Any, kind: type | tuple[type, ...]) -> bool:
     return isinstance(value, kind)
 
 
+# Bounds on what a configuration may expand to: a file nested deeper, or whose aliases repeat
+# more values, is refused before anything is built from it (an alias bomb of a few lines would
+# otherwise expand to billions of values).
+MAX_DEPTH = 64
+MAX_VALUES = 100_000
+
+
 class _Loader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that also reads ``1e-3`` and ``1.0e5`` as numbers (YAML 1.2 floats).
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``lr: 1e-3`` would
-    silently be the string "1e-3". Nothing else differs from ``yaml.safe_load``.
+    silently be the string "1e-3". It refuses nesting deeper than ``MAX_DEPTH`` while composing
+    (before Python's recursion limit is reached); nothing else differs from ``yaml.safe_load``.
     """
+
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_DEPTH} levels", mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 _Loader.add_implicit_resolver(
@@ -82,21 +103,69 @@ _Loader.add_implicit_resolver(
 )
 
 
+def _expanded_size(node: yaml.Node, sizes: dict[int, int], active: set[int]) -> int:
+    """How many values ``node`` stands for with every alias expanded (shared nodes counted once
+    per use); a recursive alias or more than ``MAX_VALUES`` values is a YAML error."""
+    key = id(node)
+    if key in sizes:
+        return sizes[key]
+    if key in active:
+        raise yaml.composer.ComposerError(None, None, "an alias refers to itself", node.start_mark)
+    active.add(key)
+    total = 1
+    if isinstance(node, yaml.SequenceNode):
+        total += sum(_expanded_size(child, sizes, active) for child in node.value)
+    elif isinstance(node, yaml.MappingNode):
+        for k, v in node.value:
+            total += _expanded_size(k, sizes, active) + _expanded_size(v, sizes, active)
+            if total > MAX_VALUES:
+                break
+    active.discard(key)
+    if total > MAX_VALUES:
+        raise yaml.composer.ComposerError(
+            None, None, f"expands to more than {MAX_VALUES} values (through aliases)", node.start_mark
+        )
+    sizes[key] = total
+    return total
+
+
 def _safe_load(text: str) -> Any:
-    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: constructs plain types only
+    loader = _Loader(text)  # a SafeLoader subclass: constructs plain types only
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _expanded_size(node, {}, set())
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def _decode(path: Path, raw: bytes) -> str:
+    """The text of a configuration file: UTF-8 (with or without a byte-order mark), nothing else."""
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise UserInputError(f"{path}: UTF-16 text; save the file as UTF-8")
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        byte = raw[exc.start]
+        raise UserInputError(f"{path}: not UTF-8 text (byte 0x{byte:02x} at offset {exc.start})") from None
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Parse a YAML mapping with safe_load; a missing file or invalid YAML is a UserInputError."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise UserInputError(f"{path}: file not found") from None
-    except (IsADirectoryError, PermissionError) as exc:
-        raise UserInputError(f"{path}: cannot read: {exc.strerror}") from None
+    except OSError as exc:
+        raise UserInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    text = _decode(path, raw)
     try:
         data = _safe_load(text)
+    except (ValueError, OverflowError) as exc:  # a scalar the constructor rejects, e.g. a bad date
+        raise UserInputError(f"{path}: invalid YAML: {exc}") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -119,7 +188,7 @@ def parse_override(text: str) -> tuple[list[str], Any]:
         raise UserInputError(f"--set {text!r}: empty key")
     try:
         value = _safe_load(raw) if raw.strip() else ""
-    except yaml.YAMLError:
+    except (yaml.YAMLError, ValueError, OverflowError):
         value = raw
     return parts, value
 
@@ -141,6 +210,15 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+def _is_number_list(default: Any) -> bool:
+    """A plugin option whose default is a non-empty list of numbers takes only finite numbers."""
+    return (
+        isinstance(default, list)
+        and len(default) > 0
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in default)
+    )
+
+
 def _validate_plugin_section(
     source: str, section: str, raw: Mapping[str, Any], options: Mapping[str, Any]
 ) -> dict[str, Any]:
@@ -156,7 +234,13 @@ def _validate_plugin_section(
         if isinstance(default, int) and not isinstance(default, bool):
             kind = int
         if not _type_ok(value, kind):
-            raise ConfigError(source, f"{section}.{key}", f"expected {_type_name(kind)}, got {value!r}")
+            raise ConfigError(source, f"{section}.{key}", f"expected {_type_name(kind)}, got {brief(value)}")
+        if _is_number_list(default):
+            for i, item in enumerate(value):
+                if not _type_ok(item, NUMBER):
+                    raise ConfigError(
+                        source, f"{section}.{key}[{i}]", f"expected a finite number, got {brief(item)}"
+                    )
         out[key] = float(value) if kind == NUMBER else value
     return out
 
@@ -242,5 +326,5 @@ def load_resolved(resolved: Mapping[str, Any], source: str = "<resolved config>"
 
 
 def dump_config(resolved: Mapping[str, Any], path: str | Path) -> None:
-    """Write a resolved configuration as YAML (plain types only, readable by safe_load)."""
-    Path(path).write_text(yaml.safe_dump(dict(resolved), sort_keys=False))
+    """Write a resolved configuration as YAML (plain types only, readable by safe_load), atomically."""
+    atomic_write_text(path, yaml.safe_dump(dict(resolved), sort_keys=False))

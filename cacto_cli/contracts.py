@@ -46,6 +46,10 @@ class PluginUnavailableError(Exception):
 REGION_KEYS = frozenset({"axes", "low", "high", "mesh", "fixed", "sampled", "seed", "t0"})
 
 
+# The most initial states one evaluation grid may have (each is one TO solve).
+MAX_GRID_POINTS = 100_000
+
+
 @dataclass(frozen=True)
 class Region:
     """A grid of initial states: a box over two (or one) state coordinates, meshed evenly.
@@ -63,6 +67,14 @@ class Region:
     sampled: Mapping[str, tuple[float, float]] = field(default_factory=dict)
     seed: int = 0
     t0: float = 0.0
+
+    def point_count(self, mesh: float | None = None) -> int:
+        """How many grid points the region has at ``mesh`` (its own by default), without building them."""
+        step = self.mesh if mesh is None else mesh
+        count = 1
+        for lo, hi in zip(self.low, self.high, strict=True):
+            count *= math.floor((hi - lo) / step + 1e-9) + 1
+        return count
 
     def axis_values(self, mesh: float | None = None) -> list[np.ndarray]:
         """Grid coordinates along each axis (inclusive of both ends)."""
@@ -268,8 +280,15 @@ def validate_region(region: Region, state_names: tuple[str, ...]) -> None:
             raise PluginContractError(f"region {region.name!r} names unknown state {name!r}")
     if not (len(region.axes) == len(region.low) == len(region.high)) or not 1 <= len(region.axes) <= 2:
         raise PluginContractError(f"region {region.name!r} must have one or two axes with low and high")
-    if region.mesh <= 0:
+    if not (math.isfinite(region.mesh) and region.mesh > 0):
         raise PluginContractError(f"region {region.name!r} needs a positive mesh")
+    bounds = [*region.low, *region.high, *(v for pair in region.sampled.values() for v in pair)]
+    if not all(math.isfinite(v) for v in [*bounds, *region.fixed.values(), region.t0]):
+        raise PluginContractError(f"region {region.name!r} has values that are not finite")
+    if any(lo > hi for lo, hi in zip(region.low, region.high, strict=True)):
+        raise PluginContractError(f"region {region.name!r} has low > high")
+    if region.point_count() > MAX_GRID_POINTS:
+        raise PluginContractError(f"region {region.name!r} has more than {MAX_GRID_POINTS} grid points")
 
 
 def validate_cost(cost: Any, system: System) -> Cost:

@@ -10,6 +10,25 @@ layer reports it under the option the value came from (``--region``, ``--mesh``,
 
 from __future__ import annotations
 
+import reprlib
+from typing import Any
+
+# The longest value an error message shows: an alias-expanded YAML list must not become a
+# multi-megabyte line.
+BRIEF_LIMIT = 80
+
+
+def brief(value: Any, limit: int = BRIEF_LIMIT) -> str:
+    """A bounded ``repr`` of ``value``: long lists, mappings and strings shown in part (``...``)."""
+    text = _BRIEF.repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
+_BRIEF = reprlib.Repr()
+_BRIEF.maxlevel = 3
+_BRIEF.maxlist = _BRIEF.maxtuple = _BRIEF.maxdict = _BRIEF.maxset = 8
+_BRIEF.maxstring = _BRIEF.maxother = 60
+
 
 class CactoError(Exception):
     """Base class of every error the CLI reports as one line."""

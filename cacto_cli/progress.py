@@ -75,10 +75,10 @@ class PhaseProgress:
         self._task = None
         if mode == "bar":
             self._progress = Progress(
-                TextColumn("[bold]{task.description}"),
+                TextColumn("{task.description}", markup=False),
                 BarColumn(),
                 MofNCompleteColumn(),
-                TextColumn("{task.fields[info]}"),
+                TextColumn("{task.fields[info]}", markup=False),
                 TimeElapsedColumn(),
                 console=Console(stderr=True),
                 transient=False,

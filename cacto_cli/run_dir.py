@@ -25,6 +25,7 @@ from cacto_cli.config import (
     resolve_settings,
 )
 from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
+from cacto_cli.files import DirectoryLock, check_writable, remove_stale_temporaries
 from cacto_cli.settings import RESUMABLE_KEYS, Settings
 
 if TYPE_CHECKING:
@@ -37,6 +38,7 @@ CHECKPOINT_DIR = "checkpoints"
 EVAL_DIR = "eval"
 CACHE_DIR = "cache"
 EXPORT_DIR = "export"
+LOCK_FILE = "cacto.lock"
 
 
 def run_config_hash(resolved: dict[str, Any]) -> str:
@@ -51,6 +53,11 @@ def run_config_hash(resolved: dict[str, Any]) -> str:
     return config_hash(trimmed)
 
 
+def _holds_files(folder: Path) -> bool:
+    """Whether a folder holds anything but a lock file (which a failed attempt may leave)."""
+    return any(entry.name != LOCK_FILE for entry in folder.iterdir())
+
+
 class RunDir:
     """A training run's directory; open one with :meth:`open` (existing) or :meth:`create` (new)."""
 
@@ -58,6 +65,8 @@ class RunDir:
         self.path = Path(path)
         self.resolved = resolved
         self.settings = settings
+        self._lock = DirectoryLock(self.path / LOCK_FILE)
+        self._created = False  # whether this object made the folder (remove() deletes it then)
 
     # -- finding, opening, creating ---------------------------------------------------------------
     @staticmethod
@@ -88,14 +97,65 @@ class RunDir:
         ``loaded``: the system and cost of ``settings`` when the caller has built them already.
         """
         folder = Path(path)
-        if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+        if folder.exists() and (not folder.is_dir() or _holds_files(folder)):
             raise RunDirExistsError(str(folder))
-        (folder / CHECKPOINT_DIR).mkdir(parents=True, exist_ok=True)
+        existed = folder.exists()
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserInputError(
+                f"{folder}: cannot create the run directory ({exc.strerror or exc})"
+            ) from None
+        check_writable(folder)
         run = cls(folder, settings.to_dict(), settings)
+        run._created = not existed
+        run.lock()
+        if _holds_files(folder):  # another process created this run in the meantime
+            run.release()
+            raise RunDirExistsError(str(folder))
+        run.checkpoint_dir.mkdir(exist_ok=True)
         dump_config(run.resolved, run.config_path)
         if loaded is not None:
             run.__dict__["loaded"] = loaded  # the cached_property's slot
         return run
+
+    # -- one writer at a time ----------------------------------------------------------------------
+    def lock(self, command: str = "") -> None:
+        """Become the run's only writer (``cacto.lock``); held until :meth:`release` or exit.
+
+        Another live holder is a :class:`~cacto_cli.files.LockHeld` error naming its pid and host.
+        Once held, the temporary files of writes that an earlier process was killed in are removed.
+        """
+        self._lock.acquire(command)
+        for folder in (self.path, self.checkpoint_dir):
+            remove_stale_temporaries(folder)
+
+    def release(self) -> None:
+        """Give up the lock."""
+        self._lock.release()
+
+    def check_writable(self) -> None:
+        """Refuse a run directory (or its ``checkpoints/``) that cannot be written, before training."""
+        check_writable(self.path)
+        if self.checkpoint_dir.is_dir() or not self.checkpoint_dir.exists():
+            self.checkpoint_dir.mkdir(exist_ok=True)
+            check_writable(self.checkpoint_dir)
+        else:
+            raise UserInputError(f"{self.checkpoint_dir}: not a directory")
+
+    def remove(self) -> None:
+        """Delete what this run wrote: the folder when :meth:`create` made it, else its contents."""
+        import shutil
+
+        self.release()
+        if self._created:
+            shutil.rmtree(self.path, ignore_errors=True)
+            return
+        for entry in self.path.iterdir():
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
 
     @staticmethod
     def default_path(config_path: str | os.PathLike[str], seed: int) -> Path:

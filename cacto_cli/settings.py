@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from cacto_cli.errors import ConfigError, InvalidArgument
+from cacto_cli.errors import ConfigError, InvalidArgument, brief
 
 # --------------------------------------------------------------------------------------------------
 # Declaring a field
@@ -48,6 +48,10 @@ UNIT_INTERVAL = Rule("in (0, 1]", lambda v: 0 < v <= 1, "(0, 1]")
 FRACTION = Rule("in [0, 1]", lambda v: 0 <= v <= 1, "[0, 1]")
 AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
 PRINT_LEVEL = Rule("in 0..12", lambda v: 0 <= v <= 12, "0..12")
+# Bounds that keep a typo from starting thousands of processes or overflowing a seed.
+MAX_WORKERS = 1024
+SEED = Rule("in [0, 2**32)", lambda v: 0 <= v < 2**32, "0 … 2³²−1")
+WORKERS = Rule(f"in 0..{MAX_WORKERS}", lambda v: 0 <= v <= MAX_WORKERS, f"0 … {MAX_WORKERS}")
 POSITIVE_INTEGERS = Rule(
     "a list of positive integers",
     lambda v: len(v) > 0 and all(isinstance(k, int) and not isinstance(k, bool) and k > 0 for k in v),
@@ -134,7 +138,7 @@ class TrainingSettings:
         "the network update as one `torch.compile` graph; `auto`: on when a working C++ compiler is "
         "found, `false`: the eager reference; see `cacto train`",
     )
-    seed: int = setting(0, "seed of Python, NumPy, torch and the state sampler", NON_NEGATIVE)
+    seed: int = setting(0, "seed of Python, NumPy, torch and the state sampler", SEED)
 
 
 @dataclass(frozen=True)
@@ -167,7 +171,7 @@ class ExecutorSettings:
     workers: int = setting(
         2,
         "TO workers (processes, or Ray actors); 0: one per CPU (of the Ray cluster with `ray`)",
-        NON_NEGATIVE,
+        WORKERS,
     )
     address: str = setting(
         "",
@@ -274,9 +278,9 @@ class ProblemSpec:
 
 
 def check_workers(workers: int) -> int:
-    """A number of TO worker processes, at least one (:class:`InvalidArgument` ``workers`` otherwise)."""
-    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
-        raise InvalidArgument("workers", f"must be >= 1, got {workers}")
+    """A number of TO worker processes, 1 to MAX_WORKERS (:class:`InvalidArgument` ``workers`` otherwise)."""
+    if isinstance(workers, bool) or int(workers) != workers or not 1 <= workers <= MAX_WORKERS:
+        raise InvalidArgument("workers", f"must be in 1..{MAX_WORKERS}, got {brief(workers)}")
     return int(workers)
 
 
@@ -343,12 +347,14 @@ class FieldSpec:
             value = "true" if value else "false"
         if not _type_ok(value, self.kind):
             expected = "a string or true or false" if self.takes_booleans else _TYPE_NAMES[self.kind]
-            raise ConfigError(source, key, f"expected {expected}, got {value!r}")
+            raise ConfigError(source, key, f"expected {expected}, got {brief(value)}")
         if self.choices and value not in self.choices:
             hint = _suggest(str(value), self.choices)
-            raise ConfigError(source, key, f"must be one of {', '.join(self.choices)}, got {value!r}{hint}")
+            raise ConfigError(
+                source, key, f"must be one of {', '.join(self.choices)}, got {brief(value)}{hint}"
+            )
         if self.rule is not None and not self.rule.check(value):
-            raise ConfigError(source, key, f"must be {self.rule.text}, got {value!r}")
+            raise ConfigError(source, key, f"must be {self.rule.text}, got {brief(value)}")
         return float(value) if self.kind == "float" else value
 
 

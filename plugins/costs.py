@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -10,6 +11,7 @@ import numpy as np
 
 from cacto_cli import hookimpl
 from cacto_cli.contracts import Cost, CostPlugin, PluginOptionError, System
+from cacto_cli.errors import brief
 
 
 def softplus(z: Any, alpha: float) -> Any:
@@ -18,12 +20,14 @@ def softplus(z: Any, alpha: float) -> Any:
     return (ca.fmax(az, 0) + ca.log1p(ca.exp(-ca.fabs(az)))) / alpha
 
 
-def _number(options: Mapping[str, Any], key: str, positive: bool = False) -> float:
+def _number(options: Mapping[str, Any], key: str, positive: bool = False, label: str = "") -> float:
+    """``options[key]`` as a finite float; errors name ``label`` (the option's full path) or ``key``."""
     value = options[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PluginOptionError(key, f"must be a number, got {value!r}")
+    name = label or key
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise PluginOptionError(name, f"must be a finite number, got {brief(value)}")
     if positive and not value > 0:
-        raise PluginOptionError(key, f"must be > 0, got {value!r}")
+        raise PluginOptionError(name, f"must be > 0, got {brief(value)}")
     return float(value)
 
 
@@ -31,9 +35,11 @@ def _pair(value: Any, key: str) -> tuple[float, float]:
     if (
         not isinstance(value, (list, tuple))
         or len(value) != 2
-        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        or not all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value
+        )
     ):
-        raise PluginOptionError(key, f"must be a list of two numbers, got {value!r}")
+        raise PluginOptionError(key, f"must be a list of two numbers, got {brief(value)}")
     return float(value[0]), float(value[1])
 
 
@@ -47,8 +53,8 @@ def _obstacles(options: Mapping[str, Any]) -> list[tuple[float, float, float, fl
         if not isinstance(item, dict) or set(item) != {"center", "a", "b"}:
             raise PluginOptionError(key, "must be a mapping with exactly the keys center, a, b")
         cx, cy = _pair(item["center"], f"{key}.center")
-        a = _number(item, "a", positive=True)
-        b = _number(item, "b", positive=True)
+        a = _number(item, "a", positive=True, label=f"{key}.a")
+        b = _number(item, "b", positive=True, label=f"{key}.b")
         out.append((cx, cy, a, b))
     return out
 

@@ -24,6 +24,7 @@ from cacto_cli.contracts import (
     check_sampling_box,
     check_time_grid,
 )
+from cacto_cli.errors import brief
 from cacto_plugins import urdf_dynamics as ud
 
 # The reference's sampling box for both arms: q ∈ [−π, π], q̇ ∈ [−π/4, π/4].
@@ -37,11 +38,11 @@ def _numbers(options: Mapping[str, Any], key: str, size: int, allow_empty: bool 
     """A list of ``size`` finite numbers (one number stands for all); None for an allowed []."""
     value = options[key]
     if not isinstance(value, (list, tuple)):
-        raise PluginOptionError(key, f"must be a list of numbers, got {value!r}")
+        raise PluginOptionError(key, f"must be a list of numbers, got {brief(value)}")
     if not value and allow_empty:
         return None
     if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value):
-        raise PluginOptionError(key, f"must be a list of numbers, got {value!r}")
+        raise PluginOptionError(key, f"must be a list of numbers, got {brief(value)}")
     if len(value) == 1 and size > 1:
         value = list(value) * size
     if len(value) != size:

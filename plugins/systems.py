@@ -116,6 +116,9 @@ def point_mass_acceleration_model(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
     """
     import pinocchio as pin
 
+    # Checked here: Pinocchio prints its own line about a missing file before raising.
+    if not urdf.is_file():
+        raise PluginOptionError("urdf", f"{urdf}: file not found")
     try:
         model = pin.buildModelFromUrdf(str(urdf))
     except Exception as exc:  # Pinocchio raises plain exceptions for unreadable files

@@ -231,7 +231,7 @@ BAD_CASES = {
     "wrong-type-int-plugin": ("system:\n  horizon: 1.5\n", ["system.horizon", "integer"]),
     "wrong-type-section": ("to: 3\n", ["to", "mapping"]),
     "out-of-range": ("training:\n  tau: 2\n", ["training.tau", "(0, 1]"]),
-    "out-of-range-int": ("executor:\n  workers: -1\n", ["executor.workers", ">= 0"]),
+    "out-of-range-int": ("executor:\n  workers: -1\n", ["executor.workers", "in 0..1024"]),
     "out-of-range-fraction": (
         "training:\n  full_horizon_fraction: 1.5\n",
         ["training.full_horizon_fraction", "[0, 1]"],
@@ -248,7 +248,7 @@ BAD_CASES = {
     "unknown-cost": ("cost:\n  name: reach_avoud\n", ["cost.name", "did you mean 'reach_avoid'"]),
     "malformed-region": (
         "evaluation:\n  regions:\n    corner: {axes: [x, y], low: 0, high: [1, 1], mesh: 1}\n",
-        ["evaluation.regions.corner", "malformed region"],
+        ["evaluation.regions.corner.low", "a list of 2 numbers"],
     ),
     "region-not-mapping": ("evaluation:\n  regions:\n    corner: [1, 2]\n", ["evaluation.regions.corner"]),
     "region-unknown-state": (

@@ -81,7 +81,7 @@ def test_partial_to_options_are_checked_like_a_config() -> None:
 def test_workers_default_and_check() -> None:
     assert resolve_workers(ExecutorSettings(workers=3)) == 3
     assert resolve_workers(ExecutorSettings(workers=3), 1) == 1
-    with pytest.raises(UserInputError, match="workers: must be >= 1, got 0"):
+    with pytest.raises(UserInputError, match=r"workers: must be in 1..1024, got 0"):
         resolve_workers(ExecutorSettings(), 0)
 
 

@@ -9,15 +9,61 @@ reported under the option its value came from. Nothing reaches the user as a tra
 
 from __future__ import annotations
 
+import errno
+import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.text import Text
+from typer._click import exceptions as click_errors  # Typer's own copy of Click's errors
+from typer.core import TyperGroup
 
 from cacto_cli import __version__
 from cacto_cli.errors import CactoError, InvalidArgument
+
+# The longest error line printed; a longer message is cut (it names file and key first).
+MESSAGE_LIMIT = 600
+
+
+def plain_console(**options: Any) -> Console:
+    """A Rich console that prints user text as it is: no markup, no highlighting.
+
+    Keys, values, file names and labels come from the user; with markup on, ``[/]`` in any of them
+    would raise and ``[link=...]`` would render as a link.
+    """
+    return Console(markup=False, highlight=False, **options)
+
+
+def table_console() -> Console:
+    """A markup-free console at least 120 columns wide, for the commands' tables."""
+    return plain_console(width=max(120, Console().width))
+
+
+class CactoGroup(TyperGroup):
+    """The command group: a command-line parsing error is one line and a hint to ``--help``."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        """Click's ``main`` without its multi-line usage box; exit 2 for bad options."""
+        try:
+            result = super().main(*args, standalone_mode=False, **kwargs)
+        except click_errors.NoArgsIsHelpError as exc:
+            exc.show()  # `cacto` alone prints the help, as before
+            result = exc.exit_code
+        except click_errors.ClickException as exc:
+            command = (
+                exc.ctx.command_path if isinstance(exc, click_errors.UsageError) and exc.ctx else "cacto"
+            )
+            print_error_line("error", f"{exc.format_message()} (see '{command} --help')")
+            result = 2 if isinstance(exc, click_errors.UsageError) else exc.exit_code
+        except typer.Abort:
+            print_error_line("error", "aborted")
+            result = 1
+        if not standalone_mode:
+            return result
+        sys.exit(result if isinstance(result, int) else 0)
+
 
 app = typer.Typer(
     name="cacto",
@@ -28,10 +74,11 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=CactoGroup,
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-err_console = Console(stderr=True, highlight=False, soft_wrap=True)
+err_console = plain_console(stderr=True, soft_wrap=True)
 
 # The option of each library argument that a command passes on as it is.
 OPTION_OF = {
@@ -75,13 +122,27 @@ def message_of(exc: CactoError) -> str:
     return str(exc)
 
 
+def print_error_line(label: str, message: str) -> None:
+    """``label: message`` as one line on stderr (whitespace folded, cut at MESSAGE_LIMIT)."""
+    text = " ".join(message.split())
+    if len(text) > MESSAGE_LIMIT:
+        text = text[: MESSAGE_LIMIT - 3] + "..."
+    err_console.print(Text.assemble((f"{label}:", "bold red"), " ", text))
+
+
 def report_error(exc: CactoError) -> None:
     """Print a CactoError as one line on stderr."""
-    label = "error" if exc.exit_code == 2 else "internal error"
-    # Escaped: a message may hold square brackets, e.g. pip install 'cacto[robots]', that Rich
-    # would otherwise take for markup and drop.
-    message = escape(" ".join(message_of(exc).split()))
-    err_console.print(f"[bold red]{label}:[/] {message}", markup=True, highlight=False)
+    print_error_line("error" if exc.exit_code == 2 else "internal error", message_of(exc))
+
+
+def _os_error_message(exc: OSError) -> str:
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+# Errors of the file system that the user can fix (a read-only or missing place, a full disk).
+_USER_OS_ERRORS = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.ENOSPC, errno.EISDIR,
+                   errno.ENAMETOOLONG, errno.EDQUOT}  # fmt: skip
 
 
 def run_command(fn: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
@@ -91,3 +152,7 @@ def run_command(fn: Callable[..., Result], *args: Any, **kwargs: Any) -> Result:
     except CactoError as exc:
         report_error(exc)
         raise typer.Exit(exc.exit_code) from None
+    except OSError as exc:  # what no check caught: a place that cannot be written, a full disk
+        user = exc.errno in _USER_OS_ERRORS
+        print_error_line("error" if user else "internal error", _os_error_message(exc))
+        raise typer.Exit(2 if user else 1) from None

@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.config import apply_overrides, read_yaml, resolve_settings
 from cacto_cli.errors import UserInputError
 from cacto_cli.run_dir import RunDir
@@ -73,7 +72,7 @@ def show_command(
         table.add_column(column)
     for row in settings_rows(settings):
         table.add_row(row["key"], json.dumps(row["value"]), row["help"])
-    Console(width=max(120, Console().width)).print(table)
+    table_console().print(table)
 
 
 @config_app.command("schema")

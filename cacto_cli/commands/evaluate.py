@@ -7,10 +7,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.commands.options import parse_state
 from cacto_cli.commands.render import format_value
 from cacto_cli.progress import set_verbose
@@ -100,6 +99,6 @@ def evaluate_command(
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))
         return
-    console = Console(width=max(120, Console().width))
+    console = table_console()
     console.print(evaluate_table(outcome))
     console.print(f"wrote {len(outcome.files)} files to {outcome.out_dir}", highlight=False)

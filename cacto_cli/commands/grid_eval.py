@@ -13,10 +13,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.commands.options import parse_fix, parse_labels
 from cacto_cli.commands.render import failure_cell, format_value, summary_table
 from cacto_cli.config import load_config
@@ -303,7 +302,7 @@ def grid_eval_command(
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))
         return
-    console = Console(width=max(120, Console().width))
+    console = table_console()
     for table in _tables(outcome):
         console.print(table)
     console.print(_written(outcome), highlight=False)

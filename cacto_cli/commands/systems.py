@@ -5,10 +5,9 @@ from __future__ import annotations
 import json
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.plugins import Registered, Registry, get_registry
 
 
@@ -57,4 +56,4 @@ def systems_command(
         table.add_column(column)
     for row in rows:
         table.add_row(*(row[c] for c in ("name", "kind", "dimensions", "module", "distribution")))
-    Console(width=max(120, Console().width)).print(table)
+    table_console().print(table)

@@ -10,7 +10,7 @@ import typer
 
 from cacto_cli.commands._app import app, run_command
 from cacto_cli.config import apply_overrides, build_problem_parts, read_yaml, resolve_settings
-from cacto_cli.errors import RunDirExistsError, UserInputError
+from cacto_cli.errors import ConfigError, RunDirExistsError, UserInputError
 from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import RESUMABLE_KEYS, check_workers, resolve_workers
@@ -36,6 +36,7 @@ def start_training(
     """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
     # torch and the trainer load only when training actually starts (not for other commands).
     from cacto_cli.learning.compiled_update import compile_decision
+    from cacto_cli.learning.replay_buffer import check_buffer_fits
     from cacto_cli.learning.reporting import Reporter
     from cacto_cli.learning.trainer import select_device, train
 
@@ -60,9 +61,17 @@ def start_training(
         check_executor(settings.executor, str(run.config_path))
         # Refused before the stored config is rewritten: cuda without a GPU, compile without a compiler.
         compile_decision(settings.training.compile, select_device(settings.training.device))
-        if overrides:
-            # Record the new value (these keys are left out of the hash a checkpoint must match).
-            run.write_config(settings)
+        run.lock("cacto train --resume")  # one writer per run: before anything is written
+        try:
+            run.check_writable()
+            if overrides:
+                # Record the new value (these keys are left out of the hash a checkpoint must match).
+                run.write_config(settings)
+            n_workers = resolve_workers(run.settings.executor, workers)
+            reporter.line(f"run directory: {run.path}")
+            return train(run, n_workers, True, iterations, reporter)
+        finally:
+            run.release()
     else:
         if config is None:
             raise UserInputError(
@@ -71,8 +80,8 @@ def start_training(
         source = str(config)
         data = apply_overrides(read_yaml(config), overrides)
         if seed is not None:
-            if seed < 0:
-                raise UserInputError(f"--seed must be >= 0, got {seed}")
+            if not 0 <= seed < 2**32:
+                raise UserInputError(f"--seed must be in [0, 2**32), got {seed}")
             data.setdefault("training", {})
             if not isinstance(data["training"], dict):
                 raise UserInputError(f"{source}: training: expected a mapping")
@@ -80,18 +89,32 @@ def start_training(
         settings = resolve_settings(data, source)
         check_executor(settings.executor, source)
         loaded = build_problem_parts(settings, source)  # a plugin option error before anything is written
+        try:
+            check_buffer_fits(settings.training.buffer_size, loaded.system.n)
+        except ValueError as exc:
+            raise ConfigError(source, "training.buffer_size", str(exc)) from None
         target = run_dir or RunDir.default_path(config, settings.training.seed)
         # Refused before anything is written: cuda without a GPU, compile without a C++ compiler.
         compile_decision(settings.training.compile, select_device(settings.training.device))
+        n_workers = resolve_workers(settings.executor, workers)
         try:
-            run = RunDir.create(target, settings, loaded)
+            run = RunDir.create(target, settings, loaded)  # takes the run's lock
         except RunDirExistsError as exc:
             raise UserInputError(
                 f"{exc}; pass --resume {target} to continue it or choose another --run-dir"
             ) from None
-    n_workers = resolve_workers(run.settings.executor, workers)
-    reporter.line(f"run directory: {run.path}")
-    return train(run, n_workers, resume is not None, iterations, reporter)
+        reporter.line(f"run directory: {run.path}")
+        try:
+            run.check_writable()
+            return train(run, n_workers, False, iterations, reporter)
+        except BaseException:
+            # A run that failed before its first checkpoint leaves nothing behind (it would only
+            # block the next attempt with "exists and is not empty").
+            if not run.checkpoints():
+                run.remove()
+            raise
+        finally:
+            run.release()
 
 
 @app.command("train")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import numpy as np
 from cacto_cli.config import LoadedConfig
 from cacto_cli.evaluation.grid import GridSpec, safe_name
 from cacto_cli.evaluation.results import GridResult, grid_record, result_from_record
+from cacto_cli.files import atomic_write_text
 from cacto_cli.progress import log_line
 from cacto_cli.settings import section_to_dict
 
@@ -99,9 +99,7 @@ class GridCache:
         entry = {"key": key, **extra, "record": grid_record(result)}
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + ".tmp")
-            tmp.write_text(json.dumps(entry))
-            os.replace(tmp, path)
+            atomic_write_text(path, json.dumps(entry))
         except OSError as exc:
             log_line(f"warning: cannot write the evaluation cache {path}: {exc.strerror or exc}")
 

@@ -25,7 +25,7 @@ from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.evaluation.comparison import outcome_of
 from cacto_cli.evaluation.results import finite_or_none
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, rollout_costs, single_threaded_torch
-from cacto_cli.files import ensure_dir
+from cacto_cli.files import atomic_text_file, atomic_write_text, ensure_dir
 from cacto_cli.learning.checkpoint import PolicyCheckpoint
 from cacto_cli.learning.networks import value_and_state_gradient
 from cacto_cli.problem import OptimalControlProblem
@@ -193,7 +193,7 @@ def toy_figures(
         "to_policy_u0": _u0(policy),
     }
     files["toy_csv"] = out / "toy.csv"
-    with files["toy_csv"].open("w", newline="") as handle:
+    with atomic_text_file(files["toy_csv"]) as handle:
         writer = csv.writer(handle)
         writer.writerow(list(columns))
         for i in range(points):
@@ -261,7 +261,7 @@ def evaluate_run(
         loaded, items, out / "trajectories.png", title, naive_states
     )
     outcome.files["csv"] = out / "evaluate.csv"
-    with outcome.files["csv"].open("w", newline="") as handle:
+    with atomic_text_file(outcome.files["csv"]) as handle:
         writer = csv.writer(handle)
         writer.writerow(["index", *system.state_names, "rollout_cost", "to_policy_cost", "to_policy_status",
                          "to_naive_cost", "to_naive_status"])  # fmt: skip
@@ -277,5 +277,5 @@ def evaluate_run(
                 ]
             )
     outcome.files["json"] = out / "evaluate.json"
-    outcome.files["json"].write_text(json.dumps(outcome.record(), indent=2))
+    atomic_write_text(outcome.files["json"], json.dumps(outcome.record(), indent=2))
     return outcome

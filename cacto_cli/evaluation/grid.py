@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from cacto_cli.config import LoadedConfig
-from cacto_cli.contracts import Region, System
+from cacto_cli.contracts import MAX_GRID_POINTS, Region, System
 from cacto_cli.errors import InternalFailure, InvalidArgument, RegionError, UserInputError
 from cacto_cli.evaluation.results import GridResult, summarize
 from cacto_cli.to.executor import Executor, make_executor
@@ -55,6 +55,12 @@ class GridSpec:
         region = check_region(loaded, self.region, where)
         if self.mesh is not None and not (math.isfinite(self.mesh) and self.mesh > 0):
             raise InvalidArgument("mesh", f"must be a positive number, got {self.mesh}")
+        points = region.point_count(self.mesh)
+        if points > MAX_GRID_POINTS:
+            limit = f"more than {MAX_GRID_POINTS}"
+            raise InvalidArgument(
+                "mesh", f"{self.mesh:g} gives {points} points in region {self.region!r}, {limit}"
+            )
         for name in self.fix:
             if name in region.axes:
                 raise InvalidArgument("fix", f"{name!r} is a grid axis of region {self.region!r}", item=name)

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 from cacto_cli.evaluation.comparison import point_outcomes
 from cacto_cli.evaluation.results import GridResult, PolicyGrid, grid_record
-from cacto_cli.files import ensure_dir
+from cacto_cli.files import atomic_text_file, atomic_write_text, ensure_dir
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.curves import CurvePoint
@@ -35,7 +35,7 @@ def write_grid_outputs(result: GridResult, out_dir: str | Path, stem: str = "gri
 
     out = ensure_dir(out_dir)
     paths = {"csv": out / f"{stem}.csv", "json": out / f"{stem}.json", "png": out / f"{stem}.png"}
-    with paths["csv"].open("w", newline="") as handle:
+    with atomic_text_file(paths["csv"]) as handle:
         writer = csv.writer(handle)
         writer.writerow(["index", *result.state_names, "cost", "success", "status", "iterations", "time_s"])
         for i in range(result.points):
@@ -50,7 +50,7 @@ def write_grid_outputs(result: GridResult, out_dir: str | Path, stem: str = "gri
                     f"{result.times[i]:.6f}",
                 ]
             )
-    paths["json"].write_text(json.dumps(grid_record(result), indent=2))
+    atomic_write_text(paths["json"], json.dumps(grid_record(result), indent=2))
     plot_grid(result, paths["png"])
     return paths
 
@@ -58,7 +58,7 @@ def write_grid_outputs(result: GridResult, out_dir: str | Path, stem: str = "gri
 def write_comparison_csv(path: Path, naive: GridResult, policy: PolicyGrid) -> Path:
     """Per point: state, naive and policy costs, their difference, the outcome and the rollout cost."""
     outcomes = point_outcomes(naive, policy.result)
-    with path.open("w", newline="") as handle:
+    with atomic_text_file(path) as handle:
         writer = csv.writer(handle)
         writer.writerow(
             [
@@ -102,12 +102,12 @@ def write_learning_curve(
     ensure_dir(out_dir)
     paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json", "png": out_dir / f"{stem}.png"}
     rows = [p.row() for p in points]
-    with paths["csv"].open("w", newline="") as handle:
+    with atomic_text_file(paths["csv"]) as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
         writer.writeheader()
         for row in rows:
             writer.writerow({k: csv_value(v) for k, v in row.items()})
-    paths["json"].write_text(json.dumps({"title": title, "points": rows}, indent=2))
+    atomic_write_text(paths["json"], json.dumps({"title": title, "points": rows}, indent=2))
     plot_learning_curve(points, paths["png"], title)
     return paths
 
@@ -125,7 +125,7 @@ def write_compare(
     from cacto_cli.evaluation.figures import plot_compare
 
     files = {"csv": out / "compare.csv", "png": out / "compare.png"}
-    with files["csv"].open("w", newline="") as handle:
+    with atomic_text_file(files["csv"]) as handle:
         writer = csv.DictWriter(handle, fieldnames=list(COMPARE_COLUMNS))
         writer.writeheader()
         for row in rows:

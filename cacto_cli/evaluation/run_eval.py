@@ -24,7 +24,7 @@ from cacto_cli.evaluation.grid import GridSpec, check_warm_start, evaluate_grid,
 from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs
 from cacto_cli.evaluation.results import GridResult, PolicyGrid, finite_or_none
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, single_threaded_torch
-from cacto_cli.files import ensure_dir
+from cacto_cli.files import atomic_write_text, ensure_dir
 from cacto_cli.learning.checkpoint import PolicyCheckpoint
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
@@ -232,5 +232,5 @@ def grid_eval_run(
             naive, policy.result, outcomes, out / "difference.png"
         )
     outcome.files["summary_json"] = out / "summary.json"
-    (out / "summary.json").write_text(json.dumps(outcome.record(), indent=2))
+    atomic_write_text(out / "summary.json", json.dumps(outcome.record(), indent=2))
     return outcome

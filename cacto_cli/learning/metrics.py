@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from cacto_cli.files import atomic_write_text
+
 
 class MetricsLog:
     """Append-only JSON-lines log; on resume, lines past the checkpoint are dropped first."""
@@ -33,9 +35,7 @@ class MetricsLog:
                 continue  # a line cut by a kill mid-write
             if record.get("updates", 0) <= updates and record.get("to_episodes", 0) <= to_episodes:
                 kept.append(line)
-        tmp = self.path.with_suffix(".jsonl.tmp")
-        tmp.write_text("".join(f"{line}\n" for line in kept))
-        os.replace(tmp, self.path)
+        atomic_write_text(self.path, "".join(f"{line}\n" for line in kept))
 
     def read(self) -> list[dict[str, Any]]:
         """All records."""

@@ -10,7 +10,7 @@ import numpy as np
 
 from cacto_cli.storage import atomic_h5_write, read_h5
 
-__all__ = ["ReplayBuffer"]
+__all__ = ["ReplayBuffer", "buffer_bytes", "check_buffer_fits"]
 
 FORMAT = "cacto-replay-buffer"
 FORMAT_VERSION = 1
@@ -25,6 +25,30 @@ _FIELD_DOCS: dict[str, tuple[str, str]] = {
     "terminal": ("bool", "(size,)"),
     "priorities": ("|TD error| + epsilon", "(size,)"),
 }
+
+
+def buffer_bytes(capacity: int, n_state: int) -> int:
+    """Memory of a buffer of ``capacity`` records: state, next state (n+1 each), V_x (n), cost-to-go
+    and priority as float64, two flags."""
+    return int(capacity) * ((3 * int(n_state) + 4) * 8 + 2)
+
+
+def memory_bytes() -> int | None:
+    """Physical memory of this machine, or None where the platform does not say."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_buffer_fits(capacity: int, n_state: int) -> None:
+    """Refuse a capacity whose arrays would need more than half the machine's memory (ValueError)."""
+    needed, available = buffer_bytes(capacity, n_state), memory_bytes()
+    if available is not None and needed > available // 2:
+        raise ValueError(
+            f"{capacity} records need {needed / 2**30:.3g} GiB, more than half of this machine's "
+            f"{available / 2**30:.3g} GiB"
+        )
 
 
 class ReplayBuffer:
@@ -170,6 +194,7 @@ class ReplayBuffer:
                 raise ValueError(f"format attribute is {attrs.get('format')!r}, expected {FORMAT!r}")
             if int(attrs["format_version"]) != FORMAT_VERSION:
                 raise ValueError(f"unsupported format_version {attrs['format_version']}")
+            check_buffer_fits(int(attrs["capacity"]), int(attrs["n_state"]))
             buffer = cls(
                 capacity=int(attrs["capacity"]),
                 n_state=int(attrs["n_state"]),

@@ -43,7 +43,7 @@ class Reporter:
     """Where training writes its progress; ``quiet`` prints nothing (tests)."""
 
     def __init__(self, console: Console | None = None, quiet: bool = False) -> None:
-        self.console = console or Console(stderr=True, highlight=False)
+        self.console = console or Console(stderr=True, highlight=False, markup=False)
         self.quiet = quiet
         self.interactive = self.console.is_terminal and stderr_is_terminal()
 

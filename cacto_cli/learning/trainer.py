@@ -542,7 +542,13 @@ def train(
     reporter = reporter or Reporter()
     torch.set_num_threads(1)  # small networks: threads cost more than they give, and TO uses the cores
     trainer = Trainer(run, reporter)
-    if resume:
+    if resume and run.latest_checkpoint() is None:
+        # Killed before its first checkpoint: nothing to continue from, so the run starts over
+        # (what the killed process wrote of the buffer and the metrics goes).
+        run.buffer_path.unlink(missing_ok=True)
+        run.metrics_path.unlink(missing_ok=True)
+        reporter.line(f"{run.path}: no checkpoint yet; the run starts from the beginning")
+    elif resume:
         restored = trainer.restore()
         reporter.line(f"resumed from {restored} (update {trainer.counters.updates})")
     previous_handlers = {}
