@@ -105,12 +105,17 @@ def train_run(planned: PlannedRun, workers: int | None, reporter: Reporter) -> T
     from cacto_cli.learning.trainer import train
 
     if planned.state == NEW:
-        run = RunDir.create(planned.path, planned.settings)
+        run = RunDir.create(planned.path, planned.settings)  # takes the run's lock
     else:
         run = RunDir.open(planned.path)
-        if run.resolved != planned.settings.to_dict():
-            run.write_config(planned.settings)  # only keys a resume may change differ (checked above)
-        if planned.state == UNSTARTED:
-            MetricsLog(run.metrics_path).truncate_after(0, 0)  # nothing of a run without a checkpoint
-    count = resolve_workers(run.settings.executor, workers)
-    return train(run, count, planned.state == PARTIAL, None, reporter)
+        run.lock("cacto study")  # one writer per run, as for cacto train --resume
+    try:
+        if planned.state != NEW:
+            if run.resolved != planned.settings.to_dict():
+                run.write_config(planned.settings)  # only keys a resume may change differ (checked above)
+            if planned.state == UNSTARTED:
+                MetricsLog(run.metrics_path).truncate_after(0, 0)  # nothing of a run without a checkpoint
+        count = resolve_workers(run.settings.executor, workers)
+        return train(run, count, planned.state == PARTIAL, None, reporter)
+    finally:
+        run.release()
