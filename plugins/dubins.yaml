@@ -28,10 +28,13 @@ to:
   max_iter: 1000
 training:
   e_update: 250
-  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 16000, 19000, 22000, 25000, 28000, 31000, 34000, 37000]
-  max_updates: 200000
+  # The paper's ramp 1,000 -> 15,000 updates per iteration for 170k updates (14 TO phases, 3,500
+  # episodes). The ramp to 37,000 shipped before let the actor drift between phases (docs/results.md).
+  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 15000]
+  max_updates: 170000
   batch_size: 64
-  buffer_size: 65536
+  # T = 500 and ~90k stored transitions per phase: 65,536 held barely one phase of TO solutions.
+  buffer_size: 262144
   lr_critic: 5.0e-4
   lr_actor: 1.0e-3
   tau: 1.0e-3
