@@ -28,10 +28,10 @@ to:
   max_iter: 1000
 training:
   e_update: 250
-  # The paper's ramp 1,000 -> 15,000 updates per iteration for 170k updates (14 TO phases, 3,500
-  # episodes). The ramp to 37,000 shipped before let the actor drift between phases (docs/results.md).
+  # The paper's ramp 1,000 -> 15,000 updates per iteration, stopped after 9 TO phases (2,250
+  # episodes, 95,000 updates; the paper went on to 170,000): docs/results.md, the car section.
   updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 15000]
-  max_updates: 170000
+  max_updates: 95000
   batch_size: 64
   # T = 500 and ~90k stored transitions per phase: 65,536 held barely one phase of TO solutions.
   buffer_size: 262144
