@@ -11,7 +11,7 @@ seeds: [0, 1, 2]
 reference: CACTO-SL
 variants:
   - name: CACTO-SL
-    description: the shipped defaults (k_s 1000, e_update 250, K 1000 -> 37000, 200k updates)
+    description: the shipped defaults (k_s 1000, e_update 250, K 1000 -> 15000, 95k updates)
     set: []
   - name: CACTO
     description: k_s 0, e_update 25 and K = 160; 160k updates are 25,000 TO episodes (the paper's range)
