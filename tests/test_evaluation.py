@@ -190,6 +190,30 @@ def test_all_checkpoints_learning_curve_is_cached(
     assert third["points"][1]["mean"] == pytest.approx(points[1]["mean"], rel=1e-9)
 
 
+def test_every_episodes_thins_the_learning_curve_and_the_comparison(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    run = _fresh_copy(runs["sl"], tmp_path / "run")  # iteration ends at 10 and 20 updates (4, 8 episodes)
+    thinned = _invoke(["grid-eval", str(run), *GRID, "--all-checkpoints", "--every-episodes", "8"])
+    assert [p["checkpoint"] for p in thinned["points"]] == ["naive", "0000020"]
+    full = _invoke(["grid-eval", str(run), *GRID, "--all-checkpoints"])["points"]
+    assert [p["cached"] for p in full] == [True, False, True]  # the thinned curve's grids were reused
+    assert full[2]["mean"] == thinned["points"][1]["mean"]
+    every4 = _invoke(["grid-eval", str(run), *GRID, "--all-checkpoints", "--every-episodes", "4"])
+    assert [p["checkpoint"] for p in every4["points"]] == ["naive", "0000010", "0000020"]
+    other = _fresh_copy(runs["plain"], tmp_path / "plain")
+    out = tmp_path / "cmp"
+    compared = _invoke(
+        ["grid-eval", str(run), str(other), "--compare", *GRID, "--every-episodes", "8", "--out", str(out)]
+    )
+    assert sorted({int(r["to_episodes"]) for r in _rows(out / "compare.csv")}) == [0, 8]
+    assert compared["evaluated"] == 2  # the plain run's naive and final grids; the first run's were cached
+    for args in (["--every-episodes", "8"], ["--all-checkpoints", "--every-episodes", "0"]):
+        result = CliRunner().invoke(app, ["grid-eval", str(run), *GRID, *args])
+        assert result.exit_code == 2 and "--every-episodes" in result.output
+        assert len(result.output.strip().splitlines()) == 1
+
+
 def test_compare_writes_median_and_quartiles_per_group(runs: dict[str, Path], tmp_path: Path) -> None:
     sl, plain = _fresh_copy(runs["sl"], tmp_path / "sl"), _fresh_copy(runs["plain"], tmp_path / "plain")
     out = tmp_path / "cmp"

@@ -9,6 +9,7 @@ and :mod:`cacto_cli.evaluation.curves`.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -89,6 +90,17 @@ def _compare_groups(targets: list[Path], labels: list[str] | None) -> dict[str, 
     return groups
 
 
+def _curve_checkpoints(every_episodes: int | None) -> Callable[[RunDir], list[int]] | None:
+    """The checkpoints a thinned learning curve evaluates: iteration ends at each multiple of N episodes."""
+    if every_episodes is None:
+        return None
+    from cacto_cli.study.evaluate import select_checkpoints
+    from cacto_cli.study.spec import CheckpointChoice
+
+    choice = CheckpointChoice("every_episodes", every_episodes)
+    return lambda run: select_checkpoints(run, choice)
+
+
 def grid_eval_targets(
     targets: list[Path],
     region: str = "hard",
@@ -103,6 +115,7 @@ def grid_eval_targets(
     overrides: list[str] | None = None,
     out_dir: Path | None = None,
     progress: str = "auto",
+    every_episodes: int | None = None,
 ) -> GridEvalOutcome:
     """What ``grid-eval`` does with its paths and options: one of the four typed outcomes."""
     # torch (networks, rollouts) loads only here, not when the CLI or a spawned TO worker starts.
@@ -113,6 +126,16 @@ def grid_eval_targets(
         check_warm_start(warm_start)
     if labels and not compare:
         raise UserInputError("--label names the groups of --compare; add --compare")
+    if every_episodes is not None:
+        if not (compare or all_checkpoints):
+            raise UserInputError(
+                "--every-episodes thins a learning curve; add --all-checkpoints or --compare"
+            )
+        if every_episodes < 1:
+            raise UserInputError(
+                f"--every-episodes must be a positive number of TO episodes, got {every_episodes}"
+            )
+    curve_checkpoints = _curve_checkpoints(every_episodes)
     if compare:
         if checkpoint is not None:
             raise UserInputError("--compare uses every checkpoint of each run; drop --checkpoint")
@@ -124,7 +147,9 @@ def grid_eval_targets(
                 member.use_executor(list(overrides or []))
         first = next(iter(groups.values()))[0]
         fixed = parse_fix(fix, tuple(first.loaded.system.state_names)) if fix else {}
-        return compare_runs(groups, GridSpec(region, mesh, fixed), workers, out_dir, progress)
+        return compare_runs(
+            groups, GridSpec(region, mesh, fixed), workers, out_dir, progress, curve_checkpoints
+        )
     if not targets:
         raise UserInputError("missing RUN_DIR or CONFIG")
     if len(targets) > 1:
@@ -145,7 +170,8 @@ def grid_eval_targets(
             raise UserInputError("--all-checkpoints evaluates every checkpoint; drop --checkpoint")
         if warm_start == "naive":
             raise UserInputError("--all-checkpoints evaluates the policies; use --warm-start policy or both")
-        return learning_curve_run(run, grid, workers, out_dir, progress)
+        updates = None if curve_checkpoints is None else curve_checkpoints(run)
+        return learning_curve_run(run, grid, workers, out_dir, progress, updates)
     return grid_eval_run(
         run, grid, warm_start or "policy", checkpoint or "latest", workers, out_dir, progress
     )
@@ -271,6 +297,12 @@ def grid_eval_command(
         help="Output directory (default: grid_<config>_<region>/, RUN_DIR/eval/<checkpoint>/<region>/, "
         "RUN_DIR/eval/ for --all-checkpoints, compare_<region>/ for --compare).",
     ),
+    every_episodes: int | None = typer.Option(
+        None,
+        "--every-episodes",
+        help="With --all-checkpoints or --compare: only the iteration-end checkpoint at each multiple of "
+        "N TO episodes, and the last one (curves cost a grid per checkpoint).",
+    ),
     verbose: bool = typer.Option(
         False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
     ),
@@ -298,6 +330,8 @@ def grid_eval_command(
         workers,
         list(overrides or []),
         out,
+        "auto",
+        every_episodes,
     )
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))

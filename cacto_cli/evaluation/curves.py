@@ -4,7 +4,7 @@ cached per checkpoint, and the comparison of several runs (the paper's Fig. 5: m
 
 from __future__ import annotations
 
-from collections.abc import Collection, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
@@ -201,8 +201,12 @@ def compare_runs(
     workers: int | None = None,
     out_dir: str | Path | None = None,
     progress: str = "auto",
+    checkpoints_of: Callable[[RunDir], Collection[int]] | None = None,
 ) -> CompareOutcome:
-    """Median and quartiles across runs of each group's region mean cost against TO episodes."""
+    """Median and quartiles across runs of each group's region mean cost against TO episodes.
+
+    ``checkpoints_of``: the checkpoints (numbers of updates) to evaluate of each run (default: all).
+    """
     for members in groups.values():
         for run in members:
             grid.check(run.loaded, str(run.path))
@@ -210,7 +214,12 @@ def compare_runs(
     out = ensure_dir(Path(out_dir) if out_dir is not None else Path(f"compare_{safe_name(grid.region)}"))
     curves: dict[str, list[list[CurvePoint]]] = {}
     for group, members in groups.items():
-        curves[group] = [learning_curve(run, grid, workers, progress) for run in members]
+        curves[group] = [
+            learning_curve(
+                run, grid, workers, progress, None if checkpoints_of is None else checkpoints_of(run)
+            )
+            for run in members
+        ]
     rows = aggregate({g: [curve_by_episodes(points) for points in c] for g, c in curves.items()})
     title = f"{grid.region} region mean cost: median and quartiles across runs"
     files = write_compare(rows, out, title)
