@@ -96,7 +96,10 @@ def test_dubins_yaml_carries_reference_defaults() -> None:
     assert data["system"]["sampling_low"][2] == pytest.approx(-math.pi)
     training = data["training"]
     assert training["e_update"] == 250
-    assert training["updates_per_iteration"] == list(range(1000, 37001, 3000))
+    # The paper's ramp capped at 15,000, stopped at 95,000 updates = its ninth iteration's end.
+    assert training["updates_per_iteration"] == [1000, 4000, 7000, 10000, 13000, 15000]
+    assert training["max_updates"] == 95000 == sum(training["updates_per_iteration"]) + 3 * 15000
+    assert training["buffer_size"] == 262144
     assert training["batch_size"] == 64
     assert training["td_steps"] == 125
 
