@@ -47,7 +47,7 @@ class CactoGroup(TyperGroup):
     def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
         """Click's ``main`` without its multi-line usage box; exit 2 for bad options."""
         try:
-            result = super().main(*args, standalone_mode=False, **kwargs)
+            result = super().main(*args, standalone_mode=False, **kwargs)  # type: ignore[misc]  # mypy: kwargs cannot hold it, it is named here
         except click_errors.NoArgsIsHelpError as exc:
             exc.show()  # `cacto` alone prints the help, as before
             result = exc.exit_code
