@@ -34,6 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
+from cacto_cli.errors import brief
 from cacto_cli.settings import Rule
 
 __all__ = [
@@ -162,7 +163,7 @@ def describe(schema: type) -> list[OptionSpec]:
 
 
 def _got(value: Any) -> str:
-    return repr(value)
+    return brief(value)
 
 
 def convert(annotation: Any, value: Any, key: str, rule: Rule | None = None) -> Any:

@@ -28,10 +28,13 @@ to:
   max_iter: 1000
 training:
   e_update: 250
-  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 16000, 19000, 22000, 25000, 28000, 31000, 34000, 37000]
-  max_updates: 200000
+  # The paper's ramp 1,000 -> 15,000 updates per iteration, stopped after 9 TO phases (2,250
+  # episodes, 95,000 updates; the paper went on to 170,000): docs/results.md, the car section.
+  updates_per_iteration: [1000, 4000, 7000, 10000, 13000, 15000]
+  max_updates: 95000
   batch_size: 64
-  buffer_size: 65536
+  # T = 500 and ~90k stored transitions per phase: 65,536 held barely one phase of TO solutions.
+  buffer_size: 262144
   lr_critic: 5.0e-4
   lr_actor: 1.0e-3
   tau: 1.0e-3

@@ -81,7 +81,7 @@ def test_partial_to_options_are_checked_like_a_config() -> None:
 def test_workers_default_and_check() -> None:
     assert resolve_workers(ExecutorSettings(workers=3)) == 3
     assert resolve_workers(ExecutorSettings(workers=3), 1) == 1
-    with pytest.raises(UserInputError, match="workers: must be >= 1, got 0"):
+    with pytest.raises(UserInputError, match=r"workers: must be in 1..1024, got 0"):
         resolve_workers(ExecutorSettings(), 0)
 
 
@@ -99,7 +99,9 @@ def test_a_stored_config_resolves_to_the_hash_its_checkpoints_carry(name: str) -
     assert run_config_hash(resolved) == HASHES[name]
 
 
-@pytest.mark.parametrize("name", ["double_integrator", "dubins", "single_integrator_1d", "quickstart"])
+# dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults); its stored
+# v1 resolution still resolves to its hash (the test above), which is what resuming old runs needs.
+@pytest.mark.parametrize("name", ["double_integrator", "single_integrator_1d", "quickstart"])
 def test_a_shipped_config_resolves_as_before(name: str) -> None:
     """A new run of a shipped config stores the same configuration as before the typed settings."""
     resolved = load_config(REPO / "plugins" / f"{name}.yaml").data

@@ -8,11 +8,10 @@ from typing import Any
 
 import numpy as np
 import typer
-from rich.console import Console
 from rich.table import Table
 
 from cacto_cli import plugin_options
-from cacto_cli.commands._app import app, run_command
+from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.errors import UserInputError
 from cacto_cli.plugins import Registered, Registry, get_registry, suggest
 
@@ -160,8 +159,8 @@ def describe_plugin(name: str, registry: Registry | None = None) -> dict[str, An
 
 
 def _print_detail(detail: dict[str, Any]) -> None:
-    console = Console(width=max(120, Console().width))
-    console.print(f"[bold]{detail['name']}[/bold] ({detail['kind']}): {detail['description']}")
+    console = table_console()
+    console.print(f"{detail['name']} ({detail['kind']}): {detail['description']}")
     console.print(f"provided by {detail['provider']}")
     table = Table(title="options (section `" + detail["kind"] + ":`)")
     for column in ("option", "default", "type", "allowed", "meaning"):
@@ -222,4 +221,4 @@ def systems_command(
         table.add_column(column, overflow="fold")
     for row in rows:
         table.add_row(*(row[c] for c in COLUMNS))
-    Console(width=max(120, Console().width)).print(table)
+    table_console().print(table)
