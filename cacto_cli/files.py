@@ -165,3 +165,25 @@ def atomic_text_file(path: str | os.PathLike[str]) -> Iterator[io.StringIO]:
     buffer = io.StringIO(newline="")
     yield buffer
     atomic_write_text(path, buffer.getvalue())
+
+
+# For crash-consistency tests: CACTO_CRASH_AT=<point>[:<n>] kills the process with SIGKILL (no
+# clean-up, as a power cut or the OOM killer would) the n-th time (default: the first) a write
+# reaches that point. Points: "write <file name>" (its data written, not yet renamed), and the
+# steps of a training save: "buffer", "between", "rename", "saved" (see Trainer.save).
+_CRASH_COUNTS: dict[str, int] = {}
+
+
+def crash_point(name: str) -> None:
+    """Die here when ``CACTO_CRASH_AT`` names this point; a no-op otherwise."""
+    spec = os.environ.get("CACTO_CRASH_AT", "")
+    if not spec:
+        return
+    point, _, nth = spec.rpartition(":") if spec.rpartition(":")[2].isdigit() else (spec, "", "")
+    if point != name:
+        return
+    _CRASH_COUNTS[name] = _CRASH_COUNTS.get(name, 0) + 1
+    if _CRASH_COUNTS[name] == int(nth or 1):
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)

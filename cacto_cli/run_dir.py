@@ -34,6 +34,7 @@ if TYPE_CHECKING:
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.jsonl"
 BUFFER_FILE = "buffer.h5"
+NEXT_BUFFER_FILE = "buffer.next.h5"  # the buffer of a checkpoint being written
 CHECKPOINT_DIR = "checkpoints"
 EVAL_DIR = "eval"
 CACHE_DIR = "cache"
@@ -207,6 +208,11 @@ class RunDir:
         return self.path / BUFFER_FILE
 
     @property
+    def next_buffer_path(self) -> Path:
+        """``buffer.next.h5``: written before a checkpoint, renamed to buffer.h5 after it."""
+        return self.path / NEXT_BUFFER_FILE
+
+    @property
     def checkpoint_dir(self) -> Path:
         """``checkpoints/``."""
         return self.path / CHECKPOINT_DIR
@@ -279,6 +285,11 @@ class RunDir:
         from cacto_cli.learning.checkpoint import load_checkpoint
 
         checkpoint = load_checkpoint(path)
+        if checkpoint.config_hash != self.config_hash:
+            raise UserInputError(
+                f"{path}: written for a different configuration than {self.config_path} "
+                "(was config.yaml edited?)"
+            )
         system = self.loaded.system
         n, m = system.n, system.m
         actor, critic = checkpoint.actor, checkpoint.critic

@@ -20,19 +20,23 @@ import numpy as np
 import torch
 
 from cacto_cli.errors import UserInputError
+from cacto_cli.files import crash_point
 
 __all__ = [
     "atomic_h5_write",
     "capture_rng_states",
     "config_hash",
     "corrupt_file_error",
+    "file_digest",
     "load_optimizer_state",
+    "read_dataset",
     "read_h5",
     "read_json_attr",
     "read_optimizer_state",
     "read_rng_states",
     "read_tensor_dict",
     "restore_rng_states",
+    "write_dataset",
     "write_json_attr",
     "write_optimizer_state",
     "write_rng_states",
@@ -73,6 +77,7 @@ def atomic_h5_write(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     try:
         with h5py.File(tmp, "w") as handle:
             yield handle
+        crash_point(f"write {target.name}")
         fd = os.open(tmp, os.O_RDONLY)
         try:
             os.fsync(fd)
@@ -128,6 +133,58 @@ def read_json_attr(obj: h5py.Group | h5py.Dataset, name: str) -> Any:
     return json.loads(raw)
 
 
+# The attribute that holds a dataset's SHA-256: HDF5 itself has no checksums, so a flipped byte in
+# the weights or the buffer would otherwise load silently.
+CHECKSUM_ATTR = "sha256"
+# Refuse datasets larger than this when reading (a crafted file may declare any shape).
+MAX_DATASET_BYTES = 2**34
+
+
+def _data_digest(array: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(array).tobytes()).hexdigest()
+
+
+def write_dataset(group: h5py.Group, name: str, data: Any) -> h5py.Dataset:
+    """A dataset holding ``data``, with the SHA-256 of its bytes as an attribute."""
+    array = np.asarray(data)
+    dataset = group.create_dataset(name, data=array)
+    dataset.attrs[CHECKSUM_ATTR] = _data_digest(array)
+    return dataset
+
+
+def read_dataset(group: h5py.Group, name: str) -> np.ndarray:
+    """A dataset's array, after checking it is plain: contiguous or chunked storage inside the file
+    (no external files, no virtual sources), no filters (a crafted filter pipeline can expand a few
+    bytes into gigabytes), a bounded size, and the SHA-256 attribute where it was written."""
+    dataset = group[name]
+    if not isinstance(dataset, h5py.Dataset):
+        raise TypeError(f"{group.name}/{name} is not a dataset")
+    where = dataset.name
+    if dataset.external or dataset.is_virtual:
+        raise ValueError(f"dataset {where} refers to data outside the file")
+    if dataset.id.get_create_plist().get_nfilters() > 0:
+        raise ValueError(f"dataset {where} is filtered (compressed); cacto writes plain datasets")
+    if dataset.size * dataset.dtype.itemsize > MAX_DATASET_BYTES:
+        raise ValueError(f"dataset {where} declares {dataset.shape}, larger than any cacto writes")
+    array = np.array(dataset[()], copy=True)
+    expected = dataset.attrs.get(CHECKSUM_ATTR)
+    if expected is not None:
+        if isinstance(expected, bytes):
+            expected = expected.decode()
+        if _data_digest(array) != expected:
+            raise ValueError(f"dataset {where} is damaged (its SHA-256 does not match)")
+    return array
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """SHA-256 (hex) of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def write_tensor_dict(group: h5py.Group, state_dict: Mapping[str, torch.Tensor]) -> None:
     """Write every tensor as a dataset named by its key; the key order goes into ``keys``."""
     keys = list(state_dict)
@@ -137,7 +194,7 @@ def write_tensor_dict(group: h5py.Group, state_dict: Mapping[str, torch.Tensor])
         tensor = state_dict[key]
         if not isinstance(tensor, torch.Tensor):
             raise TypeError(f"{key!r} is not a tensor")
-        group.create_dataset(key, data=tensor.detach().cpu().numpy())
+        write_dataset(group, key, tensor.detach().cpu().numpy())
     write_json_attr(group, "keys", keys)
 
 
@@ -148,10 +205,7 @@ def read_tensor_dict(group: h5py.Group) -> dict[str, torch.Tensor]:
         raise TypeError(f"{group.name}: 'keys' attribute is not a list")
     out: dict[str, torch.Tensor] = {}
     for key in keys:
-        dataset = group[key]
-        if not isinstance(dataset, h5py.Dataset):
-            raise TypeError(f"{group.name}/{key} is not a dataset")
-        out[key] = torch.from_numpy(np.array(dataset[()], copy=True))
+        out[str(key)] = torch.from_numpy(read_dataset(group, str(key)))
     return out
 
 
@@ -252,7 +306,7 @@ def write_rng_states(group: h5py.Group, states: Mapping[str, Any]) -> None:
     """Write states from :func:`capture_rng_states` (arrays as datasets, the rest as JSON)."""
     version, internal, gauss_next = states["python"]
     write_json_attr(group, "python", {"version": version, "gauss_next": gauss_next})
-    group.create_dataset("python_internal", data=np.asarray(internal, dtype=np.uint64))
+    write_dataset(group, "python_internal", np.asarray(internal, dtype=np.uint64))
 
     name, keys, pos, has_gauss, cached_gaussian = states["numpy_global"]
     write_json_attr(
@@ -265,22 +319,32 @@ def write_rng_states(group: h5py.Group, states: Mapping[str, Any]) -> None:
             "cached": float(cached_gaussian),
         },
     )
-    group.create_dataset("numpy_global_keys", data=np.asarray(keys, dtype=np.uint32))
+    write_dataset(group, "numpy_global_keys", np.asarray(keys, dtype=np.uint32))
 
     write_json_attr(group, "generator", _encode(states["generator"]))
     torch_state = states["torch"]
-    group.create_dataset("torch_cpu", data=torch_state.cpu().numpy().astype(np.uint8))
+    write_dataset(group, "torch_cpu", torch_state.cpu().numpy().astype(np.uint8))
 
 
 def read_rng_states(group: h5py.Group) -> dict[str, Any]:
     """Read states written by :func:`write_rng_states`, in the form :func:`capture_rng_states`
     returns them."""
     py = read_json_attr(group, "python")
-    internal = tuple(int(v) for v in np.asarray(group["python_internal"][()]))
+    internal = tuple(int(v) for v in read_dataset(group, "python_internal").ravel())
     gauss_next = py["gauss_next"]
     npg = read_json_attr(group, "numpy_global")
-    keys = np.array(group["numpy_global_keys"][()], dtype=np.uint32)
-    torch_state = torch.from_numpy(np.array(group["torch_cpu"][()], dtype=np.uint8))
+    keys = np.array(read_dataset(group, "numpy_global_keys"), dtype=np.uint32)
+    torch_state = torch.from_numpy(np.array(read_dataset(group, "torch_cpu"), dtype=np.uint8))
+    # Sizes of this Python, NumPy and torch: a state of another size is refused here, on load,
+    # rather than when it is put back.
+    sizes = {
+        "python_internal": (len(internal), len(random.getstate()[1])),
+        "numpy_global_keys": (keys.size, np.random.get_state(legacy=True)[1].size),
+        "torch_cpu": (torch_state.numel(), torch.get_rng_state().numel()),
+    }
+    for name, (found, expected) in sizes.items():
+        if found != expected:
+            raise ValueError(f"RNG state {name} has {found} entries, expected {expected}")
     return {
         "python": (int(py["version"]), internal, None if gauss_next is None else float(gauss_next)),
         "numpy_global": (

@@ -511,3 +511,195 @@ def test_resume_of_a_run_killed_before_its_first_checkpoint_starts_over(tmp_path
     theirs = load_checkpoint(reference / "checkpoints" / "0000040.h5")
     for name, tensor in theirs.actor.state_dict().items():
         assert (mine.actor.state_dict()[name] == tensor).all(), name
+
+
+# --- crash consistency: SIGKILL at named write steps, each resumed to the end -----------------------
+
+
+def _train(args: list[str], crash_at: str = "") -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    env.pop("CACTO_CRASH_AT", None)
+    if crash_at:
+        env["CACTO_CRASH_AT"] = crash_at
+    return subprocess.run(
+        [sys.executable, "-m", "cacto_cli", "train", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+
+
+def _state_of(run: Path) -> dict[str, object]:
+    """Everything a run's final state consists of, as comparable arrays and values."""
+    import h5py
+    import numpy as np
+
+    from cacto_cli.learning.checkpoint import load_checkpoint
+
+    checkpoint = load_checkpoint(run / "checkpoints" / "0000040.h5")
+    state: dict[str, object] = {"counters": checkpoint.counters}
+    for name in ("actor", "critic", "target_critic"):
+        for key, tensor in getattr(checkpoint, name).state_dict().items():
+            state[f"{name}/{key}"] = tensor.numpy().tobytes()
+    for name in ("actor_optimizer_state", "critic_optimizer_state"):
+        for param, entry in getattr(checkpoint, name)["state"].items():
+            for key, value in entry.items():
+                state[f"{name}/{param}/{key}"] = value.numpy().tobytes() if hasattr(value, "numpy") else value
+    rng = checkpoint.rng_states
+    state["rng/python"] = rng["python"]
+    state["rng/numpy"] = rng["numpy_global"][1].tobytes()
+    state["rng/generator"] = json.dumps(rng["generator"], default=str)
+    state["rng/torch"] = rng["torch"].numpy().tobytes()
+    with h5py.File(run / "buffer.h5", "r") as handle:
+        for name, dataset in handle.items():
+            state[f"buffer/{name}"] = np.asarray(dataset[()]).tobytes()
+        state["buffer/attrs"] = {k: str(v) for k, v in handle.attrs.items()}
+    return state
+
+
+def test_sigkill_at_every_write_step_resumes_bit_identically(tmp_path: Path) -> None:
+    args = [TOY, "--seed", "11", *set_options(TINY_TOY)]
+    reference, run = tmp_path / "reference", tmp_path / "run"
+    assert _train([*args, "--run-dir", str(reference)]).returncode == 0
+    # One run killed again and again; its saves come at 10, 15 (end of iteration 1), 20 (the first
+    # after TO phase 2), 30 and 40 updates.
+    killed = _train([*args, "--run-dir", str(run)], crash_at="buffer:1")  # before its first checkpoint
+    assert killed.returncode == -9, killed.stderr
+    assert not list((run / "checkpoints").glob("*.h5"))
+    chain = [
+        "write buffer.next.h5:2",  # during the buffer write at 15
+        "write 0000020.h5:1",  # during the checkpoint write right after TO phase 2
+        "rename:2",  # checkpoint 30 written, its buffer not yet renamed
+        "between:1",  # buffer of 40 written, checkpoint not
+        "saved:1",  # after the last save
+    ]
+    for point in chain:
+        killed = _train(["--resume", str(run)], crash_at=point)
+        assert killed.returncode == -9, (point, killed.stdout, killed.stderr)
+    done = _train(["--resume", str(run)])
+    assert done.returncode == 0, done.stderr
+    assert "finished: 40 updates" in done.stdout
+    assert not list(run.glob("*.tmp")) and not list((run / "checkpoints").glob("*.tmp"))
+    assert not (run / "buffer.next.h5").exists()
+    mine, theirs = _state_of(run), _state_of(reference)
+    assert mine.keys() == theirs.keys()
+    different = [key for key in theirs if mine[key] != theirs[key]]
+    assert not different, different
+
+
+def _flip_byte_of_dataset(path: Path, dataset: str) -> None:
+    import h5py
+
+    with h5py.File(path, "r") as handle:
+        offset = handle[dataset].id.get_offset()
+    assert offset is not None
+    with open(path, "r+b") as handle:
+        handle.seek(offset + 3)
+        byte = handle.read(1)
+        handle.seek(offset + 3)
+        handle.write(bytes([byte[0] ^ 0x10]))
+
+
+def test_flipped_bytes_in_weights_and_buffer_are_refused_with_one_line(tmp_path: Path) -> None:
+    import shutil
+
+    run = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)])
+    assert result.exit_code == 0, result.output
+    pristine = tmp_path / "pristine"
+    shutil.copytree(run, pristine)
+    latest = run / "checkpoints" / "0000040.h5"
+    _flip_byte_of_dataset(latest, "actor/net.0.weight")
+    line = one_line_exit_2(["export", str(run), "--format", "casadi"])
+    assert str(latest) in line and "actor/net.0.weight" in line and "damaged" in line, line
+    line = one_line_exit_2(
+        ["train", "--resume", str(run), "--set", "training.max_updates=50"], ("run directory",)
+    )
+    assert str(latest) in line and "damaged" in line, line
+    shutil.rmtree(run)
+    shutil.copytree(pristine, run)
+    _flip_byte_of_dataset(run / "buffer.h5", "state")
+    line = one_line_exit_2(
+        ["train", "--resume", str(run), "--set", "training.max_updates=50"], ("run directory",)
+    )
+    assert str(run / "buffer.h5") in line, line
+
+
+def test_crafted_checkpoints_are_refused_with_one_line(tmp_path: Path) -> None:
+    import shutil
+
+    import h5py
+    import numpy as np
+
+    run = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)])
+    assert result.exit_code == 0, result.output
+    pristine = tmp_path / "pristine"
+    shutil.copytree(run, pristine)
+    latest = run / "checkpoints" / "0000040.h5"
+
+    def crafted(edit, expected: str) -> None:  # type: ignore[no-untyped-def]
+        shutil.rmtree(run)
+        shutil.copytree(pristine, run)
+        with h5py.File(latest, "r+") as handle:
+            edit(handle)
+        line = one_line_exit_2(
+            ["train", "--resume", str(run), "--set", "training.max_updates=50"], ("run directory",)
+        )
+        assert str(latest) in line and expected in line, line
+
+    def short_rng(handle: h5py.File) -> None:
+        del handle["rng/torch_cpu"]
+        handle["rng"].create_dataset("torch_cpu", data=np.zeros(7, dtype=np.uint8))
+
+    def negative_counter(handle: h5py.File) -> None:
+        counters = json.loads(handle.attrs["counters"])
+        counters["updates"] = -5
+        handle.attrs["counters"] = json.dumps(counters)
+
+    def compressed_weights(handle: h5py.File) -> None:
+        data = handle["actor/net.0.weight"][()]
+        del handle["actor/net.0.weight"]
+        handle["actor"].create_dataset("net.0.weight", data=data, compression="gzip")
+
+    def external_weights(handle: h5py.File) -> None:
+        data = handle["actor/net.0.weight"][()]
+        del handle["actor/net.0.weight"]
+        outside = tmp_path / "outside.bin"
+        outside.write_bytes(data.tobytes())
+        handle["actor"].create_dataset("net.0.weight", shape=data.shape, dtype=data.dtype,
+                                       external=[(str(outside), 0, data.nbytes)])  # fmt: skip
+
+    crafted(short_rng, "torch_cpu has 7 entries")
+    crafted(negative_counter, "counter 'updates'")
+    crafted(compressed_weights, "filtered")
+    crafted(external_weights, "outside the file")
+
+
+def test_an_edited_config_is_refused_by_evaluation_and_export(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)])
+    assert result.exit_code == 0, result.output
+    config = run / "config.yaml"
+    config.write_text(config.read_text().replace("k_s: 10.0", "k_s: 11.0"))
+    for args in (["export", str(run), "--format", "casadi"], ["grid-eval", str(run), "--region", "line"]):
+        line = one_line_exit_2(args)
+        assert "different configuration" in line and str(config) in line, line
+
+
+def test_nan_weights_do_not_export(tmp_path: Path) -> None:
+    import h5py
+
+    run = tmp_path / "run"
+    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)])
+    assert result.exit_code == 0, result.output
+    latest = run / "checkpoints" / "0000040.h5"
+    with h5py.File(latest, "r+") as handle:
+        dataset = handle["actor/net.0.weight"]
+        data = dataset[()]
+        data[0, 0] = float("nan")
+        dataset[...] = data
+        del dataset.attrs["sha256"]  # as if written so
+    line = one_line_exit_2(["export", str(run), "--format", "casadi"])
+    assert "not all finite" in line and str(latest) in line, line

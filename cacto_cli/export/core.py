@@ -153,6 +153,12 @@ def export_run(
     run = run_dir if isinstance(run_dir, RunDir) else RunDir.open(run_dir)
     path = run.select(checkpoint)
     loaded = run.load_checkpoint(path)
+    for name in networks:
+        network = loaded.actor if name == "actor" else loaded.critic
+        if not all(bool(torch.isfinite(p).all()) for p in network.state_dict().values()):
+            raise UserInputError(
+                f"{path}: the {name}'s weights are not all finite; export another checkpoint"
+            )
     info = _run_info(run, path, loaded)
     target = ensure_dir(Path(out) if out is not None else run.export_dir / path.stem)
     states = verification_states(

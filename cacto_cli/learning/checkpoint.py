@@ -60,6 +60,7 @@ class Checkpoint:
     counters: dict[str, int]
     config_hash: str
     metadata: dict[str, Any] = field(default_factory=dict)
+    buffer_digest: str = ""  # SHA-256 of the buffer file written with it ("" in older checkpoints)
 
     def restore_optimizers(
         self, actor_optimizer: torch.optim.Optimizer, critic_optimizer: torch.optim.Optimizer
@@ -113,12 +114,18 @@ def save_checkpoint(
     counters: dict[str, int],
     config_hash: str,
     metadata: dict[str, Any],
+    buffer_digest: str = "",
 ) -> None:
-    """Write a checkpoint atomically: a crash mid-write leaves any previous file readable."""
+    """Write a checkpoint atomically: a crash mid-write leaves any previous file readable.
+
+    ``buffer_digest``: the SHA-256 of the replay-buffer file that goes with this checkpoint.
+    """
     with atomic_h5_write(path) as handle:
         handle.attrs["format"] = FORMAT
         handle.attrs["format_version"] = FORMAT_VERSION
         handle.attrs["config_hash"] = str(config_hash)
+        if buffer_digest:
+            handle.attrs["buffer_sha256"] = buffer_digest
         write_json_attr(handle, "counters", {str(k): int(v) for k, v in counters.items()})
         write_json_attr(handle, "metadata", metadata)
         _write_network(handle, "actor", actor)
@@ -148,6 +155,9 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
         metadata = read_json_attr(handle, "metadata")
         if not isinstance(counters, dict) or not isinstance(metadata, dict):
             raise ValueError("counters and metadata must be JSON objects")
+        for name, value in counters.items():
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"counter {name!r} must be a non-negative integer, got {value!r}")
         return Checkpoint(
             path=file_path,
             actor=actor,
@@ -159,6 +169,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             counters={str(k): int(v) for k, v in counters.items()},
             config_hash=str(handle.attrs["config_hash"]),
             metadata=metadata,
+            buffer_digest=str(handle.attrs.get("buffer_sha256", "")),
         )
 
 

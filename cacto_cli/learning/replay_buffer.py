@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from cacto_cli.storage import atomic_h5_write, read_h5
+from cacto_cli.storage import atomic_h5_write, read_dataset, read_h5, write_dataset
 
 __all__ = ["ReplayBuffer", "buffer_bytes", "check_buffer_fits"]
 
@@ -179,7 +179,7 @@ class ReplayBuffer:
             handle.attrs["order"] = "ring slots 0..size-1; the next record goes to slot position"
             fields = {**self.data, "priorities": self.priorities}
             for name, array in fields.items():
-                dataset = handle.create_dataset(name, data=array[: self.size])
+                dataset = write_dataset(handle, name, array[: self.size])
                 units, shape = _FIELD_DOCS[name]
                 dataset.attrs["units"] = units
                 dataset.attrs["shape"] = shape
@@ -211,7 +211,7 @@ class ReplayBuffer:
                 raise ValueError("counters are inconsistent")
             for name in (*buffer.data, "priorities"):
                 target = buffer.priorities if name == "priorities" else buffer.data[name]
-                stored = np.asarray(handle[name][()])
+                stored = read_dataset(handle, name)
                 if stored.shape != (size, *target.shape[1:]):
                     raise ValueError(f"dataset {name!r} has shape {stored.shape}")
                 target[:size] = stored

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 import random
 import signal
 import time
@@ -22,6 +23,7 @@ import numpy as np
 import torch
 
 from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.files import crash_point, fsync_dir
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
 from cacto_cli.learning.metrics import MetricsLog
@@ -32,7 +34,7 @@ from cacto_cli.learning.rollout import policy_rollout
 from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
-from cacto_cli.storage import capture_rng_states, restore_rng_states
+from cacto_cli.storage import capture_rng_states, file_digest, restore_rng_states
 from cacto_cli.to.executor import Executor, make_executor
 from cacto_cli.to.runner import OCPTask, PhaseInterrupted, WorkersLost
 
@@ -292,9 +294,19 @@ class Trainer:
 
     # -- persistence -----------------------------------------------------------------------------
     def save(self) -> Path:
-        """Write buffer.h5 then the checkpoint for the current number of updates (both atomic)."""
-        self.buffer.save(self.run.buffer_path)
+        """Write the buffer and the checkpoint for the current number of updates, crash-consistently.
+
+        The buffer goes to ``buffer.next.h5`` first, then the checkpoint (which records the buffer
+        file's SHA-256), then the buffer file is renamed to ``buffer.h5``. Each write is atomic, and
+        a kill between them leaves a state :meth:`restore` settles: a ``buffer.next.h5`` that the
+        latest checkpoint names is completed, any other is dropped.
+        """
+        crash_point("buffer")
+        next_path = self.run.next_buffer_path
+        self.buffer.save(next_path)
+        digest = file_digest(next_path)
         self.counters.buffer_total_added = self.buffer.total_added
+        crash_point("between")
         path = self.run.checkpoint_path(self.counters.updates)
         save_checkpoint(
             path,
@@ -314,8 +326,28 @@ class Trainer:
                 "dt": self.loaded.system.dt,
                 "horizon": self.loaded.system.horizon,
             },
+            buffer_digest=digest,
         )
+        crash_point("rename")
+        os.replace(next_path, self.run.buffer_path)
+        fsync_dir(self.run.path)
+        crash_point("saved")
         return path
+
+    def settle_buffer(self, expected: str) -> None:
+        """Finish or undo a save that a kill interrupted: keep the buffer file the checkpoint names."""
+        next_path, path = self.run.next_buffer_path, self.run.buffer_path
+        if next_path.is_file():
+            if expected and file_digest(next_path) == expected:
+                os.replace(next_path, path)  # killed after the checkpoint, before the rename
+                fsync_dir(self.run.path)
+            else:
+                next_path.unlink()  # killed before its checkpoint was written
+        if expected and path.is_file() and file_digest(path) != expected:
+            raise UserInputError(
+                f"{path}: does not match the latest checkpoint (its SHA-256 differs from the one "
+                "the checkpoint recorded); the file was changed or damaged"
+            )
 
     def restore(self) -> Path:
         """Load the latest checkpoint and buffer of the run directory."""
@@ -331,6 +363,7 @@ class Trainer:
         checkpoint.restore_optimizers(self.actor_optimizer, self.critic_optimizer)
         known = set(asdict(Counters()))
         self.counters = Counters(**{k: v for k, v in checkpoint.counters.items() if k in known})
+        self.settle_buffer(checkpoint.buffer_digest)
         buffer = ReplayBuffer.load(self.run.buffer_path)
         if buffer.total_added != self.counters.buffer_total_added:
             raise UserInputError(
@@ -513,8 +546,14 @@ class Trainer:
         return record
 
     def finished(self) -> bool:
-        """True once the number of updates reached max_updates."""
-        return self.counters.updates >= self.settings.max_updates
+        """True once max_updates is reached at the end of an iteration.
+
+        An iteration always runs whole (its K_i updates), so the run ends with the first iteration
+        that reaches max_updates, and a run resumed from inside that iteration completes it first,
+        exactly as the uninterrupted run did.
+        """
+        in_iteration = self.counters.to_done or self.counters.updates_in_iteration
+        return self.counters.updates >= self.settings.max_updates and not in_iteration
 
 
 @dataclass
