@@ -23,11 +23,11 @@ from cacto_cli.export.base import ExportRequest
 from cacto_cli.export.core import export_run
 from cacto_cli.learning.checkpoint import checkpoint_path, load_checkpoint, save_checkpoint
 from cacto_cli.learning.networks import Actor, Critic
+from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states
 
 QUICKSTART = Path(__file__).resolve().parents[1] / "plugins" / "quickstart.yaml"
 DUBINS = Path(__file__).resolve().parents[1] / "plugins" / "dubins.yaml"
-HASH = "0123abcd" * 8
 TOL = 1e-5
 FORMATS = ("onnx", "torchscript", "pt2", "casadi")
 SUFFIX = {"onnx": ".onnx", "torchscript": ".torchscript.pt", "pt2": ".pt2", "casadi": ".casadi"}
@@ -79,7 +79,7 @@ def make_run(root: Path, kind: str, bounded_actor: bool = False, config: Path = 
         critic_optimizer=torch.optim.Adam(critic.parameters()),
         rng_states=capture_rng_states(np.random.default_rng(0)),
         counters={"updates": 100},
-        config_hash=HASH,
+        config_hash=RunDir.open(run).config_hash,  # what evaluation and export check
         metadata={
             "system": system.name,
             "cost": resolved["cost"]["name"],
@@ -179,7 +179,7 @@ def test_manifest_content(sine_run: Path, exported: dict[str, list[Path]]) -> No
     assert critic["normalization"]["features"] == ["x/scale", "y/scale", "vx/scale", "vy/scale", "t"]
     assert critic["checkpoint"]["updates"] == 100
     assert Path(critic["checkpoint"]["path"]) == checkpoint_path(sine_run, 100)
-    assert critic["config_hash"] == HASH
+    assert critic["config_hash"] == RunDir.open(sine_run).config_hash
     assert critic["network"]["kind"] == "sine" and critic["network"]["hidden"] == [32, 32, 64, 64]
     verification = critic["verification"]
     assert verification["samples"] == 1000
@@ -204,7 +204,7 @@ def test_onnx_metadata_and_dynamic_batch(sine_run: Path, exported: dict[str, lis
     assert json.loads(meta["state_names"]) == ["x", "y", "vx", "vy"]
     assert json.loads(meta["control_names"]) == ["ax", "ay"]
     assert float(meta["dt"]) == pytest.approx(0.05) and int(meta["horizon"]) == 60
-    assert meta["config_hash"] == HASH and meta["checkpoint_updates"] == "100"
+    assert meta["config_hash"] == RunDir.open(sine_run).config_hash and meta["checkpoint_updates"] == "100"
     assert max(o.version for o in model.opset_import if o.domain in ("", "ai.onnx")) >= 17
     batch_dim = model.graph.input[0].type.tensor_type.shape.dim[0]
     assert batch_dim.dim_param and not batch_dim.dim_value

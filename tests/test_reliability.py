@@ -610,9 +610,9 @@ def test_flipped_bytes_in_weights_and_buffer_are_refused_with_one_line(tmp_path:
     pristine = tmp_path / "pristine"
     shutil.copytree(run, pristine)
     latest = run / "checkpoints" / "0000040.h5"
-    _flip_byte_of_dataset(latest, "actor/net.0.weight")
+    _flip_byte_of_dataset(latest, "actor/linears.0.weight")
     line = one_line_exit_2(["export", str(run), "--format", "casadi"])
-    assert str(latest) in line and "actor/net.0.weight" in line and "damaged" in line, line
+    assert str(latest) in line and "actor/linears.0.weight" in line and "damaged" in line, line
     line = one_line_exit_2(
         ["train", "--resume", str(run), "--set", "training.max_updates=50"], ("run directory",)
     )
@@ -659,16 +659,16 @@ def test_crafted_checkpoints_are_refused_with_one_line(tmp_path: Path) -> None:
         handle.attrs["counters"] = json.dumps(counters)
 
     def compressed_weights(handle: h5py.File) -> None:
-        data = handle["actor/net.0.weight"][()]
-        del handle["actor/net.0.weight"]
-        handle["actor"].create_dataset("net.0.weight", data=data, compression="gzip")
+        data = handle["actor/linears.0.weight"][()]
+        del handle["actor/linears.0.weight"]
+        handle["actor"].create_dataset("linears.0.weight", data=data, compression="gzip")
 
     def external_weights(handle: h5py.File) -> None:
-        data = handle["actor/net.0.weight"][()]
-        del handle["actor/net.0.weight"]
+        data = handle["actor/linears.0.weight"][()]
+        del handle["actor/linears.0.weight"]
         outside = tmp_path / "outside.bin"
         outside.write_bytes(data.tobytes())
-        handle["actor"].create_dataset("net.0.weight", shape=data.shape, dtype=data.dtype,
+        handle["actor"].create_dataset("linears.0.weight", shape=data.shape, dtype=data.dtype,
                                        external=[(str(outside), 0, data.nbytes)])  # fmt: skip
 
     crafted(short_rng, "torch_cpu has 7 entries")
@@ -696,7 +696,7 @@ def test_nan_weights_do_not_export(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     latest = run / "checkpoints" / "0000040.h5"
     with h5py.File(latest, "r+") as handle:
-        dataset = handle["actor/net.0.weight"]
+        dataset = handle["actor/linears.0.weight"]
         data = dataset[()]
         data[0, 0] = float("nan")
         dataset[...] = data
