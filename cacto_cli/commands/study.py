@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import signal
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -16,9 +17,9 @@ from rich.table import Table
 from cacto_cli.commands._app import app, run_command
 from cacto_cli.errors import Terminated
 from cacto_cli.progress import set_verbose
-from cacto_cli.study.runner import StudyOutcome, run_study
-from cacto_cli.study.spec import load_study
-from cacto_cli.study.summary import MARKDOWN_COLUMNS, markdown_rows
+
+if TYPE_CHECKING:
+    from cacto_cli.study.runner import StudyOutcome
 
 
 def study(
@@ -29,6 +30,11 @@ def study(
     out: Path | None = None,
 ) -> StudyOutcome:
     """Read and check the study file, then run it (or, with ``dry_run``, plan it)."""
+    # The study package pulls in training and evaluation (torch): load it only when a study runs,
+    # not whenever the CLI starts.
+    from cacto_cli.study.runner import run_study
+    from cacto_cli.study.spec import load_study
+
     return run_study(load_study(path, out), only, workers, dry_run)
 
 
@@ -43,6 +49,8 @@ def _plan_table(outcome: StudyOutcome) -> Table:
 
 
 def _summary_table(outcome: StudyOutcome) -> Table:
+    from cacto_cli.study.summary import MARKDOWN_COLUMNS, markdown_rows
+
     table = Table(title=f"{outcome.spec.evaluation.region} region, medians over seeds")
     for column in MARKDOWN_COLUMNS:
         table.add_column(column, justify="left" if column == "variant" else "right")
