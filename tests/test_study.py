@@ -203,7 +203,7 @@ def test_one_study_at_a_time_per_directory_and_a_stale_lock_is_taken_over(tiny_s
 def test_a_stopped_study_exits_130_or_143_with_the_command_to_continue(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import cacto_cli.commands.study as command
+    import cacto_cli.study.runner as command  # the command imports run_study from here when it runs
 
     path = write_study(tmp_path)
 
