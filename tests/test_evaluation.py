@@ -310,6 +310,8 @@ def test_evaluate_given_states_on_a_planar_run(runs: dict[str, Path], tmp_path: 
         (["grid-eval", "{sl}", "--all-checkpoints", "--checkpoint", "10"], "drop --checkpoint"),
         (["grid-eval", "{sl}", "--warm-start", "greedy"], "must be one of naive, policy, both"),
         (["grid-eval", "{sl}", "--set", "system.horizon=5"], "--set applies to a CONFIG"),
+        (["evaluate", "{sl}", "--set", "training.k_s=0"], "fixed except where TO runs (executor.*)"),
+        (["grid-eval", "{sl}", "--set", "executor.kind=slurm"], "executor.kind: must be one of local, ray"),
         (["grid-eval", "{di}", "--checkpoint", "10"], "needs a run directory"),
         (["grid-eval", "{empty}/..", "--region", "hard"], "not a cacto run directory"),
         (["evaluate", "{sl}", "--x0", "1,2"], "expected 4 comma-separated numbers"),

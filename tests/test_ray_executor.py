@@ -133,6 +133,17 @@ def test_grid_eval_on_ray_equals_local_point_by_point(toy_runs: dict[str, Path],
         assert len(tables[0]) > 5 and tables[0] == tables[1], name
 
 
+def test_evaluate_on_ray_equals_local(toy_runs: dict[str, Path], tmp_path: Path) -> None:
+    tables = {}
+    for kind in ("local", "ray"):
+        out = tmp_path / kind
+        command = ["evaluate", str(toy_runs[kind]), "--out", str(out), "--set", f"executor.kind={kind}"]
+        result = CliRunner().invoke(app, command)
+        assert result.exit_code == 0, result.output
+        tables[kind] = [_rows(out / "evaluate.csv"), _rows(out / "toy.csv")]
+    assert len(tables["local"][1]) > 100 and tables["local"] == tables["ray"]
+
+
 def _di_tasks(count: int) -> list[OCPTask]:
     rng = np.random.default_rng(1)
     return [

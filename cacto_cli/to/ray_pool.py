@@ -26,9 +26,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from types import TracebackType
 from typing import Any
@@ -70,6 +72,22 @@ def ray_module() -> Any:
     except ImportError:
         return None
     return ray
+
+
+@contextlib.contextmanager
+def _signal_handlers_kept() -> Iterator[None]:
+    """Keep the caller's SIGINT and SIGTERM handlers: ``ray.init`` installs its own SIGTERM handler
+    (which exits), and training's handler must go on writing a checkpoint first."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            if handler is not None:
+                signal.signal(sig, handler)
 
 
 class RayWorker:
@@ -186,17 +204,18 @@ class RayPool:
             raise UserInputError(f"executor.kind: ray needs Ray, which is not installed: {RAY_EXTRA_HINT}")
         self._ray = ray
         if not ray.is_initialized():
-            try:
-                ray.init(
-                    address=self.address or None,
-                    include_dashboard=False,
-                    log_to_driver=False,
-                    logging_level="WARNING",
-                )
-            except ConnectionError as exc:
-                raise UserInputError(
-                    f"executor.address: no Ray cluster at {self.address!r} ({exc})"
-                ) from None
+            with _signal_handlers_kept():
+                try:
+                    ray.init(
+                        address=self.address or None,
+                        include_dashboard=False,
+                        # The solvers' own output (to.print_level > 0) comes back to this terminal.
+                        log_to_driver=self.spec.to.print_level > 0,
+                        logging_level="WARNING",
+                    )
+                except ConnectionError as exc:
+                    message = f"executor.address: no Ray cluster at {self.address!r} ({exc})"
+                    raise UserInputError(message) from None
             self._owns_ray = True
         cpus = int(ray.cluster_resources().get("CPU", 0))
         if self.workers == 0:

@@ -9,8 +9,15 @@ first repeat includes building the solvers (one per horizon and worker), the lat
 steady state of a training run, whose pool lives across phases. Ray runs in this process with as
 many logical CPUs as there are actors (``ray.init(num_cpus=3)``), so both Ray pools exist at once.
 
+The end prints a model of the car's default run (``plugins/dubins.yaml``: 250 problems per phase,
+the update schedule to ``max_updates``) on W workers, Amdahl's law with the serial part measured:
+the updates (``--ms-per-update``, docs/performance.md's compiled car figure by default), the policy
+rollouts of a phase (``--rollout-seconds``, from the car runs' metrics) and the driver's CPU time
+per problem (dispatch, measured here on Ray), with each phase lasting at least its slowest solve.
+
     python examples/benchmarks/executor_scaling.py                       # DI 176 + car 60, 3 repeats
     python examples/benchmarks/executor_scaling.py --car-problems 250 --repeats 2
+    python examples/benchmarks/executor_scaling.py --no-ray          # local pools only
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ import numpy as np
 
 from cacto_cli.config import load_config
 from cacto_cli.evaluation.grid import GridSpec, region_horizon
+from cacto_cli.learning.trainer import updates_for_iteration
 from cacto_cli.to.ray_pool import RayPool, ray_module
 from cacto_cli.to.runner import OCPTask, TOPool
 
@@ -51,6 +59,47 @@ def car_phase(count: int, seed: int) -> tuple[object, list[OCPTask]]:
     return loaded.problem_spec, tasks
 
 
+def car_run_model(
+    seconds_per_problem: float,
+    slowest_solve: float,
+    dispatch_seconds: float,
+    ms_per_update: float,
+    rollout_seconds: float,
+) -> None:
+    """Print T(W) for the car's default run on W workers (Amdahl with the measured serial part)."""
+    training = load_config(PLUGINS / "dubins.yaml").settings.training
+    schedule, phases, updates = training.updates_per_iteration, 0, 0
+    while updates < training.max_updates:
+        updates += updates_for_iteration(schedule, phases)
+        phases += 1
+    updates = training.max_updates  # the last iteration stops at max_updates
+    problems = phases * training.e_update
+    serial = updates * ms_per_update / 1000 + phases * rollout_seconds + problems * dispatch_seconds
+    work = problems * seconds_per_problem
+
+    def total(workers: int) -> float:
+        per_phase = max(training.e_update * seconds_per_problem / workers, slowest_solve)
+        return serial + phases * per_phase
+
+    print(
+        f"\nmodel of the car's default run: {phases} phases of {training.e_update} problems, "
+        f"{updates} updates"
+    )
+    print(
+        f"  serial {serial / 60:.1f} min (updates {updates * ms_per_update / 60000:.1f}, rollouts "
+        f"{phases * rollout_seconds / 60:.2f}, dispatch {problems * dispatch_seconds / 60:.2f}); "
+        f"TO {work / 3600:.2f} CPU-hours ({seconds_per_problem:.2f} s per problem); parallel fraction "
+        f"{work / (work + serial):.4f}; each phase at least its slowest solve, {slowest_solve:.1f} s"
+    )
+    print(f"  {'workers':>7s} {'hours':>7s} {'vs 2':>6s} {'TO share':>8s}")
+    for workers in (1, 2, 4, 8, 16, 32, 64, 128, 256):
+        hours = total(workers) / 3600
+        print(
+            f"  {workers:7d} {hours:7.2f} {total(2) / total(workers):6.2f} {1 - serial / total(workers):8.2f}"
+        )
+    print(f"  limit (infinitely many workers): {(serial + phases * slowest_solve) / 3600:.2f} hours")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -61,6 +110,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--no-ray", action="store_true", help="local pools only")
+    parser.add_argument("--ms-per-update", type=float, default=1.51, help="model: car update, compiled")
+    parser.add_argument("--rollout-seconds", type=float, default=1.0, help="model: rollouts of a car phase")
     args = parser.parse_args()
 
     ray = None if args.no_ray else ray_module()
@@ -79,6 +130,8 @@ def main() -> None:
 
     rates: dict[tuple[str, str, int], list[float]] = {}
     answers: dict[tuple[str, str, int], list[float]] = {}
+    driver: dict[tuple[str, str], list[float]] = {}  # the driver's CPU seconds per problem
+    slowest: dict[str, float] = {}
     for name, (spec, tasks) in workloads.items():
         pools = {}
         for kind, workers in executors:
@@ -95,10 +148,14 @@ def main() -> None:
             for repeat in range(args.repeats):
                 for (kind, workers), pool in pools.items():
                     with_vx = name.startswith("car")
-                    started = time.perf_counter()
+                    started, cpu = time.perf_counter(), time.process_time()
                     results = pool.solve_all(tasks, value_gradients=with_vx)
                     seconds = time.perf_counter() - started
                     rates.setdefault((name, kind, workers), []).append(len(tasks) / seconds)
+                    driver.setdefault((name, kind), []).append((time.process_time() - cpu) / len(tasks))
+                    slowest[name] = max(
+                        slowest.get(name, 0.0), *(r.wall_time + r.value_gradient_time for r in results)
+                    )
                     answers[name, kind, workers] = [r.total_cost for r in results]
                     solved = sum(r.success for r in results)
                     print(
@@ -131,6 +188,19 @@ def main() -> None:
                 for kind, w in executors
             )
             print(f"{name}: the same costs from every executor: {same}")
+        for kind in ("local", "ray"):
+            if (name, kind) in driver:
+                ms = 1000 * statistics.median(driver[name, kind])
+                print(f"{name}: driver CPU per problem with {kind}: {ms:.2f} ms")
+    car = next(name for name in workloads if name.startswith("car"))
+    dispatch_kind = "ray" if (car, "ray") in driver else "local"
+    car_run_model(
+        1 / steady[car, "local", 1],
+        slowest[car],
+        statistics.median(driver[car, dispatch_kind]),
+        args.ms_per_update,
+        args.rollout_seconds,
+    )
 
 
 if __name__ == "__main__":
