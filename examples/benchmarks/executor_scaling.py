@@ -1,6 +1,6 @@
 """TO executors: problems per second with 1 and 2 workers, local processes and Ray actors.
 
-Two workloads: the double integrator's Hard Region (176 problems, H = 100, naive warm start) and a
+Two workloads: the double integrator's Hard Region (176 problems, H = 200, naive warm start) and a
 car TO phase (initial states and start steps drawn as training's first phase draws them, naive
 warm start, V_x computed as in training). Each executor is started once (its start-up is printed
 apart) and every workload is solved ``--repeats`` times in every executor, interleaved (executor
@@ -18,6 +18,7 @@ per problem (dispatch, measured here on Ray), with each phase lasting at least i
     python examples/benchmarks/executor_scaling.py                       # DI 176 + car 60, 3 repeats
     python examples/benchmarks/executor_scaling.py --car-problems 250 --repeats 2
     python examples/benchmarks/executor_scaling.py --no-ray          # local pools only
+    python examples/benchmarks/executor_scaling.py --car-problems 0  # the double integrator only
 """
 
 from __future__ import annotations
@@ -105,7 +106,10 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument(
-        "--car-problems", type=int, default=60, help="problems of the car phase (training: 250)"
+        "--car-problems",
+        type=int,
+        default=60,
+        help="problems of the car phase (training: 250; 0: none, no model)",
     )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
@@ -117,10 +121,9 @@ def main() -> None:
     ray = None if args.no_ray else ray_module()
     if not args.no_ray and ray is None:
         raise SystemExit("Ray is not installed: pip install 'cacto[ray]' (or pass --no-ray)")
-    workloads = {
-        "DI Hard Region (176)": di_hard_region(),
-        f"car phase ({args.car_problems})": car_phase(args.car_problems, args.seed),
-    }
+    workloads = {"DI Hard Region (176)": di_hard_region()}
+    if args.car_problems > 0:
+        workloads[f"car phase ({args.car_problems})"] = car_phase(args.car_problems, args.seed)
     executors = [("local", 1), ("local", 2)] + ([("ray", 1), ("ray", 2)] if ray is not None else [])
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
     if ray is not None:
@@ -192,7 +195,9 @@ def main() -> None:
             if (name, kind) in driver:
                 ms = 1000 * statistics.median(driver[name, kind])
                 print(f"{name}: driver CPU per problem with {kind}: {ms:.2f} ms")
-    car = next(name for name in workloads if name.startswith("car"))
+    car = next((name for name in workloads if name.startswith("car")), None)
+    if car is None:
+        return
     dispatch_kind = "ray" if (car, "ray") in driver else "local"
     car_run_model(
         1 / steady[car, "local", 1],
