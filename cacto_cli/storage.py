@@ -337,9 +337,10 @@ def read_rng_states(group: h5py.Group) -> dict[str, Any]:
     torch_state = torch.from_numpy(np.array(read_dataset(group, "torch_cpu"), dtype=np.uint8))
     # Sizes of this Python, NumPy and torch: a state of another size is refused here, on load,
     # rather than when it is put back.
+    legacy = np.random.get_state(legacy=True)  # ("MT19937", keys, pos, has_gauss, cached)
     sizes = {
         "python_internal": (len(internal), len(random.getstate()[1])),
-        "numpy_global_keys": (keys.size, np.random.get_state(legacy=True)[1].size),
+        "numpy_global_keys": (keys.size, len(legacy[1]) if isinstance(legacy, tuple) else keys.size),
         "torch_cpu": (torch_state.numel(), torch.get_rng_state().numel()),
     }
     for name, (found, expected) in sizes.items():

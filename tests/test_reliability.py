@@ -213,6 +213,89 @@ CONFIG_CASES: dict[str, tuple[str | bytes, str, list[str]]] = {
     "non-string-key": (HEAD_TOY + "training: {1: 2}\n", "show", ["training.1", "unknown key"]),
     "null-key": (HEAD_TOY + "training: {null: 2}\n", "show", ["training.None"]),
 }
+# More of each class: wrong types and ranges of every framework section, plugin options, overrides.
+CONFIG_CASES.update(
+    {
+        "to-solver-unknown": (HEAD_TOY + "to: {solver: snopt}\n", "show", ["to.solver", "'snopt'"]),
+        "to-tol-negative": (HEAD_TOY + "to: {tol: -1}\n", "show", ["to.tol", "> 0"]),
+        "to-tol-nan": (HEAD_TOY + "to: {tol: .nan}\n", "show", ["to.tol", "nan"]),
+        "to-max-iter-string": (HEAD_TOY + "to: {max_iter: many}\n", "show", ["to.max_iter", "'many'"]),
+        "to-print-level-high": (HEAD_TOY + "to: {print_level: 99}\n", "show", ["to.print_level", "0..12"]),
+        "to-max-seconds-inf": (HEAD_TOY + "to: {max_seconds: .inf}\n", "show", ["to.max_seconds", "inf"]),
+        "training-tau-zero": (HEAD_TOY + "training: {tau: 0}\n", "show", ["training.tau", "(0, 1]"]),
+        "training-updates-empty": (
+            HEAD_TOY + "training: {updates_per_iteration: []}\n",
+            "show",
+            ["training.updates_per_iteration"],
+        ),
+        "training-updates-negative": (
+            HEAD_TOY + "training: {updates_per_iteration: [10, -1]}\n",
+            "show",
+            ["training.updates_per_iteration", "positive integers"],
+        ),
+        "training-device-tpu": (HEAD_TOY + "training: {device: tpu}\n", "show", ["training.device", "'tpu'"]),
+        "training-batch-bool": (HEAD_TOY + "training: {batch_size: true}\n", "show", ["training.batch_size"]),
+        "training-fraction-above-one": (
+            HEAD_TOY + "training: {full_horizon_fraction: 1.5}\n",
+            "show",
+            ["training.full_horizon_fraction", "[0, 1]"],
+        ),
+        "networks-hidden-zero": (
+            HEAD_TOY + "networks: {critic_hidden: [16, 0]}\n",
+            "show",
+            ["networks.critic_hidden"],
+        ),
+        "networks-type-unknown": (
+            HEAD_TOY + "networks: {critic_type: siren}\n",
+            "show",
+            ["networks.critic_type", "'siren'"],
+        ),
+        "evaluation-regions-list": (
+            HEAD_TOY + "evaluation: {regions: [1, 2]}\n",
+            "show",
+            ["evaluation.regions", "a mapping"],
+        ),
+        "system-option-unknown": (
+            HEAD_TOY.replace("{name: single_integrator_1d}", "{name: single_integrator_1d, dtt: 1}"),
+            "show",
+            ["system.dtt", "unknown key"],
+        ),
+        "system-dt-string": (
+            HEAD_TOY.replace("{name: single_integrator_1d}", "{name: single_integrator_1d, dt: x}"),
+            "show",
+            ["system.dt", "'x'"],
+        ),
+        "system-name-number": ("system: {name: 3}\ncost: {name: three_minima}\n", "show", ["system.name"]),
+        "cost-unknown": (
+            "system: {name: single_integrator_1d}\ncost: {name: reach}\n",
+            "show",
+            ["cost.name"],
+        ),
+        "cost-width-zero": (
+            "system: {name: single_integrator_1d}\ncost: {name: three_minima, width: 0}\n",
+            "solve",
+            ["cost.width", "> 0"],
+        ),
+        "cost-lists-unequal": (
+            "system: {name: single_integrator_1d}\ncost: {name: three_minima, "
+            "centers: [1, 2], depths: [1, 2, 3]}\n",
+            "solve",
+            ["cost.depths"],
+        ),
+        "obstacles-not-list": (
+            HEAD_DI.replace("{name: reach_avoid}", "{name: reach_avoid, obstacles: 3}"),
+            "solve",
+            ["cost.obstacles"],
+        ),
+        "obstacle-extra-key": (
+            HEAD_DI.replace(
+                "{name: reach_avoid}", "{name: reach_avoid, obstacles: [{center: [0, 0], a: 1, b: 1, c: 2}]}"
+            ),
+            "solve",
+            ["cost.obstacles[0]"],
+        ),
+    }
+)
 
 
 @pytest.mark.parametrize("case", sorted(CONFIG_CASES))
@@ -703,3 +786,18 @@ def test_nan_weights_do_not_export(tmp_path: Path) -> None:
         del dataset.attrs["sha256"]  # as if written so
     line = one_line_exit_2(["export", str(run), "--format", "casadi"])
     assert "not all finite" in line and str(latest) in line, line
+
+
+def test_a_stored_buffer_capacity_beyond_memory_is_refused(tmp_path: Path) -> None:
+    import h5py
+
+    from cacto_cli.learning.replay_buffer import ReplayBuffer
+
+    path = tmp_path / "buffer.h5"
+    ReplayBuffer(8, 1).save(path)
+    with h5py.File(path, "r+") as handle:
+        handle.attrs["capacity"] = 10**12
+    with pytest.raises(
+        UserInputError, match=r"buffer\.h5: not a valid replay buffer file \(10+ records need"
+    ):
+        ReplayBuffer.load(path)
