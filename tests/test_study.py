@@ -306,3 +306,20 @@ def test_the_shipped_studies_are_valid(study: Path, tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     record = json.loads(result.stdout)
     assert record["planned"] and all(p["state"] == "new" for p in record["planned"])
+
+
+def test_a_checkpoint_past_max_updates_inside_the_last_iteration_is_not_finished(tmp_path: Path) -> None:
+    """Iterations of 15 and 25 updates with max_updates 20: the run ends at 40; its checkpoint at 30
+    (checkpoint_every 10) is past max_updates but inside the last iteration."""
+    from cacto_cli.study.runs import FINISHED, plan_runs, train_run
+
+    path = write_study(tmp_path, seeds=[0], set=[*TINY_TOY, "training.max_updates=20"])
+    spec = load_study(path)
+    sl = [v for v in spec.variants if v.name == "SL"]
+    (run,) = plan_runs(spec, sl)
+    train_run(run, 1, Reporter(quiet=True))
+    (done,) = plan_runs(spec, sl)
+    assert (done.state, done.updates) == (FINISHED, 40)
+    (run.path / "checkpoints" / "0000040.h5").unlink()
+    (inside,) = plan_runs(spec, sl)
+    assert (inside.state, inside.updates) == (PARTIAL, 30)

@@ -3,8 +3,8 @@
 A run directory ``<out>/<variant>/s<seed>`` is *new* (absent or empty), *unstarted* (its
 configuration written, no checkpoint yet: started again from the beginning), *partial* (resumed
 from its latest checkpoint by the ``cacto train --resume`` machinery) or *finished* (its latest
-checkpoint has ``training.max_updates`` updates). A directory made with another configuration than
-the study's is refused, naming the first key that differs.
+checkpoint has ``training.max_updates`` updates and ends an iteration). A directory made with
+another configuration than the study's is refused, naming the first key that differs.
 """
 
 from __future__ import annotations
@@ -89,8 +89,12 @@ def plan_run(spec: StudySpec, variant: Variant, seed: int) -> PlannedRun:
     found = run.checkpoints()
     if not found:
         return PlannedRun(variant.name, seed, path, settings, UNSTARTED, 0)
-    updates = found[-1][0]
-    state = FINISHED if updates >= settings.training.max_updates else PARTIAL
+    updates, latest = found[-1]
+    # An iteration always runs whole: a checkpoint at or past max_updates taken inside the last
+    # iteration (checkpoint_every) is not the end of the run.
+    counters = run.load_checkpoint(latest).counters
+    inside = counters.get("to_done", 0) or counters.get("updates_in_iteration", 0)
+    state = FINISHED if updates >= settings.training.max_updates and not inside else PARTIAL
     return PlannedRun(variant.name, seed, path, settings, state, updates)
 
 
