@@ -503,6 +503,29 @@ def test_atomic_writes_never_follow_a_planted_symlink(tmp_path: Path) -> None:
     assert outside.read_text() == "precious"
 
 
+def test_a_figure_replaces_its_file_whole(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """grid-eval's figures go through one save: written to a temporary file and renamed, so a
+    reader (or a second evaluation into the same --out) never sees a half-written PNG."""
+    from cacto_cli.evaluation import plotting
+
+    target = tmp_path / "grid.png"
+    target.write_bytes(b"old figure")
+    seen: list[bytes] = []
+    real = plotting.atomic_write_bytes
+
+    def watching(path: Path, data: bytes) -> None:
+        seen.append(Path(path).read_bytes())  # what a reader sees just before the replacement
+        real(path, data)
+
+    monkeypatch.setattr(plotting, "atomic_write_bytes", watching)
+    fig = plotting.pyplot().figure()
+    fig.gca().plot([0, 1], [1, 0])
+    assert plotting.save(fig, target) == target
+    assert seen == [b"old figure"]
+    assert target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["grid.png"]  # no temporary left
+
+
 def test_taking_the_lock_removes_temporaries_of_killed_writes(tmp_path: Path) -> None:
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)

@@ -3,10 +3,13 @@ under a plot, end-effector paths and the one heat-map layout of a region grid.""
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from cacto_cli.files import atomic_write_bytes
 
 if TYPE_CHECKING:
     from cacto_cli.contracts import Cost, System
@@ -24,12 +27,15 @@ def pyplot() -> Any:
 
 
 def save(fig: Any, path: str | Path) -> Path:
-    """Lay out, save and close a figure."""
+    """Lay out, save and close a figure; the file is replaced whole (two evaluations writing into one
+    output directory leave one complete figure, never a mix)."""
     plt = pyplot()
     fig.tight_layout()
     target = Path(path)
-    fig.savefig(target)
+    image = io.BytesIO()
+    fig.savefig(image, format=target.suffix.lstrip(".") or "png")
     plt.close(fig)
+    atomic_write_bytes(target, image.getvalue())
     return target
 
 
