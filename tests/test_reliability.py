@@ -693,6 +693,17 @@ def test_sigkill_at_every_write_step_resumes_bit_identically(tmp_path: Path) -> 
     different = [key for key in theirs if mine[key] != theirs[key]]
     assert not different, different
 
+    # The metrics log too: one row per iteration, each equal to the uninterrupted run's except for
+    # wall-clock times (the rows of iterations resumed from inside, and the last one, killed after
+    # the last save, included).
+    def rows(path: Path) -> list[dict[str, object]]:
+        lines = (path / "metrics.jsonl").read_text().splitlines()
+        records = [json.loads(line) for line in lines]
+        timing = ("seconds_", "ms_per_update")
+        return [{k: v for k, v in r.items() if not k.startswith(timing)} for r in records]
+
+    assert rows(run) == rows(reference)
+
 
 def _flip_byte_of_dataset(path: Path, dataset: str) -> None:
     import h5py

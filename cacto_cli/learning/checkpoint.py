@@ -13,16 +13,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from cacto_cli.learning.networks import Actor, Critic, actor_from_spec, critic_from_spec
 from cacto_cli.storage import (
     atomic_h5_write,
+    read_dataset,
     read_h5,
     read_json_attr,
     read_optimizer_state,
     read_rng_states,
     read_tensor_dict,
+    write_dataset,
     write_json_attr,
     write_optimizer_state,
     write_rng_states,
@@ -61,6 +64,11 @@ class Checkpoint:
     config_hash: str
     metadata: dict[str, Any] = field(default_factory=dict)
     buffer_digest: str = ""  # SHA-256 of the buffer file written with it ("" in older checkpoints)
+    # Inside an iteration: its metrics row so far (the TO phase's fields) and the losses of its
+    # updates so far, one row of (value, gradient, actor) per update, so that a resumed iteration
+    # writes the row the uninterrupted run writes. Empty at iteration ends and in older checkpoints.
+    pending_row: dict[str, Any] = field(default_factory=dict)
+    pending_losses: np.ndarray | None = None
 
     def restore_optimizers(
         self, actor_optimizer: torch.optim.Optimizer, critic_optimizer: torch.optim.Optimizer
@@ -115,10 +123,13 @@ def save_checkpoint(
     config_hash: str,
     metadata: dict[str, Any],
     buffer_digest: str = "",
+    pending_row: dict[str, Any] | None = None,
+    pending_losses: np.ndarray | None = None,
 ) -> None:
     """Write a checkpoint atomically: a crash mid-write leaves any previous file readable.
 
-    ``buffer_digest``: the SHA-256 of the replay-buffer file that goes with this checkpoint.
+    ``buffer_digest``: the SHA-256 of the replay-buffer file that goes with this checkpoint;
+    ``pending_row``, ``pending_losses``: the unfinished iteration's metrics (see :class:`Checkpoint`).
     """
     with atomic_h5_write(path) as handle:
         handle.attrs["format"] = FORMAT
@@ -128,6 +139,10 @@ def save_checkpoint(
             handle.attrs["buffer_sha256"] = buffer_digest
         write_json_attr(handle, "counters", {str(k): int(v) for k, v in counters.items()})
         write_json_attr(handle, "metadata", metadata)
+        if pending_row:
+            write_json_attr(handle, "pending_row", pending_row)
+        if pending_losses is not None and len(pending_losses):
+            write_dataset(handle, "pending_losses", np.asarray(pending_losses, dtype=np.float64))
         _write_network(handle, "actor", actor)
         _write_network(handle, "critic", critic)
         _write_network(handle, "target_critic", target_critic)
@@ -170,7 +185,29 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             config_hash=str(handle.attrs["config_hash"]),
             metadata=metadata,
             buffer_digest=str(handle.attrs.get("buffer_sha256", "")),
+            pending_row=_pending_row(handle),
+            pending_losses=_pending_losses(handle),
         )
+
+
+def _pending_row(handle: Any) -> dict[str, Any]:
+    if "pending_row" not in handle.attrs:
+        return {}
+    row = read_json_attr(handle, "pending_row")
+    if not isinstance(row, dict) or not all(
+        isinstance(v, int | float) and not isinstance(v, bool) for v in row.values()
+    ):
+        raise ValueError("pending_row must be a JSON object of numbers")
+    return {str(k): v for k, v in row.items()}
+
+
+def _pending_losses(handle: Any) -> np.ndarray | None:
+    if "pending_losses" not in handle:
+        return None
+    losses = np.asarray(read_dataset(handle, "pending_losses"), dtype=np.float64)
+    if losses.ndim != 2 or losses.shape[1] != 3:
+        raise ValueError(f"pending_losses must have 3 columns, got shape {losses.shape}")
+    return losses
 
 
 def network_digest(network: Actor | Critic) -> str:

@@ -15,7 +15,7 @@ import random
 import signal
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, astuple, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -236,6 +236,7 @@ class Trainer:
         self.metrics = MetricsLog(run.metrics_path)
         self.stop_signal: int | None = None
         self.block: list[UpdateStats] = []
+        self.pending_row: dict[str, Any] = {}  # the current iteration's TO-phase fields, for its row
 
     def build_compiled_update(self) -> CompiledUpdate | None:
         """The compiled network update when ``training.compile`` asks for it (None: eager)."""
@@ -327,6 +328,10 @@ class Trainer:
                 "horizon": self.loaded.system.horizon,
             },
             buffer_digest=digest,
+            pending_row=self.pending_row,
+            pending_losses=np.array([astuple(stats) for stats in self.block], dtype=np.float64).reshape(
+                -1, 3
+            ),
         )
         crash_point("rename")
         os.replace(next_path, self.run.buffer_path)
@@ -371,6 +376,9 @@ class Trainer:
                 f"{self.counters.buffer_total_added}; the buffer was written after that checkpoint"
             )
         self.buffer = buffer
+        self.pending_row = dict(checkpoint.pending_row)
+        losses = checkpoint.pending_losses
+        self.block = [] if losses is None else [UpdateStats(*map(float, row)) for row in losses]
         restore_rng_states(checkpoint.rng_states, self.rng)
         self.metrics.truncate_after(self.counters.updates, self.counters.to_episodes)
         return path
@@ -522,7 +530,8 @@ class Trainer:
         """One CACTO-SL iteration: TO phase (unless already done), update phase, end checkpoint."""
         record: dict[str, Any] = {"type": "iteration", "iteration": self.counters.iteration + 1}
         if not self.counters.to_done:
-            record.update(self.run_to_phase(pool))
+            self.pending_row = self.run_to_phase(pool)
+        record.update(self.pending_row)
         k_i = updates_for_iteration(self.settings.updates_per_iteration, self.counters.iteration)
         record["seconds_updates"] = self.run_updates(k_i)
         update_seconds = record["seconds_updates"]
@@ -541,8 +550,11 @@ class Trainer:
         self.counters.iteration += 1
         self.counters.to_done = 0
         self.counters.updates_in_iteration = 0
-        self.save()
+        self.pending_row = {}
+        # The row goes first: a kill before the checkpoint resumes from the previous one, which drops
+        # the row again (restore truncates the log to it); the other order could lose the row.
         self.metrics.append(record)
+        self.save()
         return record
 
     def finished(self) -> bool:
