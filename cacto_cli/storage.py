@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from cacto_cli.errors import UserInputError
-from cacto_cli.files import crash_point
+from cacto_cli.files import crash_point, fsync_dir
 
 __all__ = [
     "atomic_h5_write",
@@ -45,20 +45,6 @@ __all__ = [
 
 # Errors that reading a damaged or foreign HDF5 file can raise; they become one-line UserInputErrors.
 _READ_ERRORS = (OSError, KeyError, ValueError, TypeError, IndexError, RuntimeError, AttributeError)
-
-
-def _fsync_dir(directory: Path) -> None:
-    # Makes the rename itself durable; not every platform lets a directory be opened.
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 @contextlib.contextmanager
@@ -87,7 +73,7 @@ def atomic_h5_write(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(target.parent)
+    fsync_dir(target.parent)
 
 
 def corrupt_file_error(path: str | os.PathLike[str], what: str, detail: object) -> UserInputError:
