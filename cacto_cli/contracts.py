@@ -185,8 +185,34 @@ class Cost:
     terms: tuple[CostTerm, ...] = ()
 
 
+class _PluginOptions:
+    """The options side shared by system and cost plugins: a schema (dataclass) or a mapping of
+    defaults, their stored defaults, and what ``build`` receives."""
+
+    options: Mapping[str, Any] | type
+
+    @property
+    def schema(self) -> type | None:
+        """The options' schema (a dataclass type), or None for options declared as a mapping."""
+        return self.options if plugin_options.is_schema(self.options) else None  # type: ignore[return-value]
+
+    def defaults(self) -> dict[str, Any]:
+        """Every option's default in stored form (a fresh copy)."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.schema_defaults(schema)
+        return copy.deepcopy(dict(self.options))  # type: ignore[arg-type]
+
+    def build_input(self, options: Mapping[str, Any]) -> Any:
+        """What ``build`` receives for resolved options: an instance of the schema, or a mapping."""
+        schema = self.schema
+        if schema is not None:
+            return plugin_options.typed(schema, options)
+        return copy.deepcopy(dict(options))
+
+
 @dataclass(frozen=True)
-class SystemPlugin:
+class SystemPlugin(_PluginOptions):
     """What a plugin registers for a system: a name, its options with defaults, and a builder."""
 
     name: str
@@ -203,28 +229,9 @@ class SystemPlugin:
     state_names: tuple[str, ...] = ()
     control_names: tuple[str, ...] = ()
 
-    @property
-    def schema(self) -> type | None:
-        """The options' schema (a dataclass type), or None for options declared as a mapping."""
-        return self.options if plugin_options.is_schema(self.options) else None  # type: ignore[return-value]
-
-    def defaults(self) -> dict[str, Any]:
-        """Every option's default in stored form (a fresh copy)."""
-        schema = self.schema
-        if schema is not None:
-            return plugin_options.schema_defaults(schema)
-        return copy.deepcopy(dict(self.options))  # type: ignore[arg-type]
-
-    def build_input(self, options: Mapping[str, Any]) -> Any:
-        """What ``build`` receives for resolved options: an instance of the schema, or a mapping."""
-        schema = self.schema
-        if schema is not None:
-            return plugin_options.typed(schema, options)
-        return copy.deepcopy(dict(options))
-
 
 @dataclass(frozen=True)
-class CostPlugin:
+class CostPlugin(_PluginOptions):
     """What a plugin registers for a cost: a name, its options with defaults, and a builder."""
 
     name: str
@@ -232,25 +239,6 @@ class CostPlugin:
     options: Mapping[str, Any] | type
     build: Callable[[System, Any], Cost]
     availability: Callable[[], str] | None = None
-
-    @property
-    def schema(self) -> type | None:
-        """The options' schema (a dataclass type), or None for options declared as a mapping."""
-        return self.options if plugin_options.is_schema(self.options) else None  # type: ignore[return-value]
-
-    def defaults(self) -> dict[str, Any]:
-        """Every option's default in stored form (a fresh copy)."""
-        schema = self.schema
-        if schema is not None:
-            return plugin_options.schema_defaults(schema)
-        return copy.deepcopy(dict(self.options))  # type: ignore[arg-type]
-
-    def build_input(self, options: Mapping[str, Any]) -> Any:
-        """What ``build`` receives for resolved options: an instance of the schema, or a mapping."""
-        schema = self.schema
-        if schema is not None:
-            return plugin_options.typed(schema, options)
-        return copy.deepcopy(dict(options))
 
 
 # An output of any number of rows (the end effector: a position of any dimension).
