@@ -117,6 +117,16 @@ def _value(fn: ca.Function, *args: np.ndarray) -> np.ndarray:
     return np.asarray(fn(*args), dtype=float).ravel()
 
 
+def _check_finite(owner: str, xs: np.ndarray, us: np.ndarray, **functions: ca.Function) -> None:
+    """Each function finite at every sample: f(x, u) for functions of the state and the control,
+    f(x) for functions of the state alone."""
+    for x, u in zip(xs, us, strict=True):
+        for label, fn in functions.items():
+            args = (x, u) if fn.n_in() == 2 else (x,)
+            if not np.all(np.isfinite(_value(fn, *args))):
+                raise ContractViolation(f"{owner}: {label} is not finite at x={x.tolist()}, u={u.tolist()}")
+
+
 def _finite_difference(fn: ca.Function, args: list[np.ndarray], which: int, step: float) -> np.ndarray:
     """∂fn/∂args[which] by central differences, shape (outputs, len(args[which]))."""
     base = args[which]
@@ -199,15 +209,9 @@ def check_system(
     except PluginContractError as exc:
         raise ContractViolation(f"system {plugin.name!r}: {exc}") from None
     xs, us = _sample(system, samples, seed)
-    for x, u in zip(xs, us, strict=True):
-        for label, value in (
-            ("dynamics", _value(system.dynamics, x, u)),
-            ("end_effector", _value(system.end_effector, x)),
-        ):
-            if not np.all(np.isfinite(value)):
-                raise ContractViolation(
-                    f"system {plugin.name!r}: {label} is not finite at x={x.tolist()}, u={u.tolist()}"
-                )
+    _check_finite(
+        f"system {plugin.name!r}", xs, us, dynamics=system.dynamics, end_effector=system.end_effector
+    )
     points = [[x, u] for x, u in zip(xs, us, strict=True)]
     error = check_jacobians(system.dynamics, points, "dynamics", ("x", "u"), rtol, atol)
     if report is not None:
@@ -240,15 +244,9 @@ def check_cost(
     except PluginContractError as exc:
         raise ContractViolation(f"cost {plugin.name!r}: {exc}") from None
     xs, us = _sample(system, samples, seed)
-    for x, u in zip(xs, us, strict=True):
-        for label, value in (
-            ("running cost", _value(cost.running, x, u)),
-            ("terminal cost", _value(cost.terminal, x)),
-        ):
-            if not np.all(np.isfinite(value)):
-                raise ContractViolation(
-                    f"cost {plugin.name!r}: {label} is not finite at x={x.tolist()}, u={u.tolist()}"
-                )
+    _check_finite(
+        f"cost {plugin.name!r}", xs, us, **{"running cost": cost.running, "terminal cost": cost.terminal}
+    )
     running = check_jacobians(
         cost.running, [[x, u] for x, u in zip(xs, us, strict=True)], "running cost", ("x", "u"), rtol, atol
     )
