@@ -179,7 +179,11 @@ class ExecutorSettings:
         "empty for a Ray started inside the command",
         shown='""',
     )
-    chunk: int = setting(1, "`ray`: problems sent to an actor in one call", POSITIVE)
+    chunk: int = setting(
+        0,
+        "`ray`: problems sent to an actor in one call; 0: by the queue (up to 8, one near the end)",
+        NON_NEGATIVE,
+    )
 
 
 @dataclass(frozen=True)

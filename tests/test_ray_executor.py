@@ -274,3 +274,22 @@ def test_workers_lost_in_training_leave_a_checkpoint_to_resume_from(
     wa, wb = _weights(straight / "checkpoints/0000040.h5"), _weights(cut / "checkpoints/0000040.h5")
     for key in wa:
         assert torch.equal(wa[key], wb[key]), key
+
+
+def test_auto_chunk_batches_a_long_queue_and_sends_single_problems_at_its_end() -> None:
+    from cacto_cli.to.ray_pool import MAX_AUTO_CHUNK, auto_chunk
+
+    assert auto_chunk(176, 2) == MAX_AUTO_CHUNK  # a grid's queue: full calls
+    assert auto_chunk(30, 2) == 5  # a third of each actor's share
+    assert [auto_chunk(p, 2) for p in (5, 1, 0)] == [1, 1, 1]  # the end of the phase: one per call
+    assert auto_chunk(250, 0) == MAX_AUTO_CHUNK  # no actor started yet: never a division by zero
+
+
+@pytest.mark.parametrize("chunk", [-1, 1.5, True])
+def test_a_chunk_that_is_not_a_count_is_refused(chunk: object) -> None:
+    from cacto_cli.errors import InvalidArgument
+
+    with pytest.raises(InvalidArgument, match="chunk"):
+        RayPool(load_config(TOY).problem_spec, 1, chunk=chunk)  # type: ignore[arg-type]
+    result = CliRunner().invoke(app, ["config", "show", TOY, "--set", "executor.chunk=-1"])
+    assert result.exit_code == 2 and "executor.chunk" in result.stderr

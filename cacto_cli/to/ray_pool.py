@@ -4,7 +4,8 @@ cluster, for ``executor.kind: ray``.
 Each actor holds one CPU and the same worker as a local process (the problem built once from the
 :class:`~cacto_cli.settings.ProblemSpec`, its optimizer with the byte-budgeted solver cache), kept
 for the life of the pool, so across the phases of a training run. The driver sends an actor
-``executor.chunk`` problems per call, two calls deep so that an actor never waits for the driver,
+``executor.chunk`` problems per call (0: sized by the queue, see :func:`auto_chunk`), two calls deep
+so that an actor never waits for the driver,
 and the actor streams each result back as it is solved; the driver keeps the clock as the local pool
 does:
 
@@ -58,6 +59,7 @@ from cacto_cli.to.runner import (
 
 # Calls an actor holds at once: the one it works on and the next.
 _DEPTH = 2
+MAX_AUTO_CHUNK = 8
 _POLL_SECONDS = 0.25
 #: Seconds a phase waits for a replacement actor once none is working (a node coming back, an
 #: autoscaler adding one) before it gives up with WorkersLost.
@@ -149,13 +151,25 @@ class _Actor:
         return jobs
 
 
+def auto_chunk(pending: int, actors: int) -> int:
+    """Problems per call when ``executor.chunk`` is 0: a third of each actor's share of the queue,
+    between 1 and :data:`MAX_AUTO_CHUNK`.
+
+    Each call and each streamed result costs the driver about a millisecond of CPU, which on a busy
+    machine is taken from the actors; calls of several problems halve that (docs/performance.md).
+    Near the end of a phase the calls shrink to one problem, so no actor sits idle while another
+    still holds a queue of its own.
+    """
+    return max(1, min(MAX_AUTO_CHUNK, pending // (3 * max(1, actors))))
+
+
 class RayPool:
     """Context manager over ``workers`` Ray actors (0: one per CPU of the cluster) that solve lists of
     OCPTasks, with the contract of :class:`~cacto_cli.to.runner.TOPool`.
 
     ``address``: ``""`` starts a Ray inside this process (stopped again by :meth:`close`), ``auto`` or
     ``ray://host:port`` joins a running cluster; a process already connected to Ray keeps that
-    connection. ``chunk``: problems per call.
+    connection. ``chunk``: problems per call (0: :func:`auto_chunk`).
     """
 
     def __init__(
@@ -163,14 +177,14 @@ class RayPool:
         spec: ProblemSpec,
         workers: int,
         address: str = "",
-        chunk: int = 1,
+        chunk: int = 0,
         progress: str = "auto",
         verbose: bool | None = None,
     ) -> None:
         if isinstance(workers, bool) or int(workers) != workers or workers < 0:
             raise InvalidArgument("workers", f"must be >= 0, got {workers}")
-        if isinstance(chunk, bool) or int(chunk) != chunk or chunk < 1:
-            raise InvalidArgument("chunk", f"must be >= 1, got {chunk}")
+        if isinstance(chunk, bool) or int(chunk) != chunk or chunk < 0:
+            raise InvalidArgument("chunk", f"must be >= 0, got {chunk}")
         self.spec = spec
         self.workers = int(workers)
         self.address = address
@@ -325,7 +339,8 @@ class RayPool:
     def _dispatch(self, book: PhaseBook, with_vx: bool) -> None:
         for actor in self._actors:
             while actor.ready and len(actor.calls) < _DEPTH and book.pending:
-                jobs = [book.pending.popleft() for _ in range(min(self.chunk, len(book.pending)))]
+                size = self.chunk or auto_chunk(len(book.pending), len(self._actors))
+                jobs = [book.pending.popleft() for _ in range(min(size, len(book.pending)))]
                 if not actor.calls:
                     actor.head_started = time.perf_counter()
                 payload = [(job.index, job.task) for job in jobs]
