@@ -2,18 +2,19 @@
 
 Shared by the configuration loader (which also adds the configured evaluation regions) and the TO
 workers, which build their two plugins and nothing else: a plugin's option or contract error becomes
-one line naming the config key (``system.dt``, ``cost.goal``).
+one line naming the config key (``system.urdf``, ``task.dt``, ``cost.goal``). A system plugin builds
+:class:`~cacto_cli.contracts.Dynamics`; :func:`cacto_cli.composing.compose_system` adds the task
+(discretizing continuous dynamics with its integrator) into the resolved
+:class:`~cacto_cli.contracts.System`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any, Protocol
 
+from cacto_cli.composing import build_region, compose_system, default_task
 from cacto_cli.contracts import (
-    MAX_GRID_POINTS,
-    REGION_KEYS,
     Cost,
     CostPlugin,
     PluginContractError,
@@ -24,16 +25,18 @@ from cacto_cli.contracts import (
     SystemPlugin,
     check_declared_names,
     validate_cost,
-    validate_region,
+    validate_dynamics,
     validate_system,
 )
-from cacto_cli.errors import ConfigError, UserInputError, brief
+from cacto_cli.errors import ConfigError, UserInputError
 from cacto_cli.plugin_options import OptionError
-from cacto_cli.plugins import one_line, suggest
+from cacto_cli.plugins import one_line
+from cacto_cli.progress import log_line
 from cacto_cli.settings import PluginSettings
+from cacto_cli.task import MAX_HORIZON, TaskSettings, resolve_task
 
-# The longest horizon (time steps) of a system: a TO problem of more stages needs gigabytes per solver.
-MAX_HORIZON = 10_000
+# The systems a first-contract notice was printed for in this process (once each).
+_NOTIFIED: set[str] = set()
 
 
 class PluginLookup(Protocol):
@@ -81,15 +84,24 @@ def exc_text(exc: BaseException) -> str:
     return text if len(text) <= 200 else text[:197] + "..."
 
 
-def build_system(choice: PluginSettings, plugins: PluginLookup, source: str) -> System:
-    """The system of ``choice`` built with its options and checked against the contract.
+def build_system(
+    choice: PluginSettings,
+    plugins: PluginLookup,
+    source: str,
+    task: TaskSettings | None = None,
+    notices: bool = True,
+) -> System:
+    """The system of ``choice`` built with its options, composed with ``task`` (default: the task the
+    plugin suggests) and checked against the contract.
 
     Every failure is a one-line ConfigError (exit 2): a PluginOptionError under its option's key,
-    anything else naming the plugin and the options that differ from the defaults.
+    a task value under ``task.KEY``, anything else naming the plugin and the options that differ
+    from the defaults. ``notices``: print the one-line notice for a first-contract plugin.
     """
     plugin = plugins.system(choice.name)
     owner = plugins.owner("system", choice.name)
     options = dict(choice.options)
+    task = default_task(plugin) if task is None else task
     try:
         built = plugin.build(plugin.build_input(options))
     except (PluginOptionError, OptionError) as exc:
@@ -101,17 +113,96 @@ def build_system(choice: PluginSettings, plugins: PluginLookup, source: str) -> 
         raise _build_failure(
             "system", choice.name, owner, plugin, options, source, "failed to build", detail
         ) from None
+
+    def refused(exc: Exception) -> ConfigError:
+        return _build_failure("system", choice.name, owner, plugin, options, source, "refused", str(exc))
+
+    if isinstance(built, System):
+        return _first_contract_system(choice.name, owner, built, plugin, task, source, notices, refused)
+    try:
+        dynamics = validate_dynamics(built)
+        check_declared_names(plugin, dynamics)
+    except PluginContractError as exc:
+        raise refused(exc) from None
+    system = compose_system(choice.name, dynamics, task, source)
+    try:
+        return validate_system(system)
+    except PluginContractError as exc:
+        raise refused(exc) from None
+
+
+class _OnePlugin:
+    """A :class:`PluginLookup` of one system plugin, to build it outside a configuration."""
+
+    def __init__(self, plugin: SystemPlugin) -> None:
+        self.plugin = plugin
+
+    def system(self, name: str) -> SystemPlugin:
+        return self.plugin
+
+    def cost(self, name: str) -> CostPlugin:
+        raise KeyError(name)
+
+    def owner(self, kind: str, name: str) -> str:
+        return f"plugin {self.plugin.name!r}"
+
+
+def system_from_plugin(
+    plugin: SystemPlugin,
+    options: Mapping[str, Any] | None = None,
+    task: Mapping[str, Any] | None = None,
+    source: str = "",
+) -> System:
+    """The System of ``plugin`` with its default options (``options`` over them) and the task it
+    suggests (``task`` keys over it): what a configuration naming only this system resolves to.
+    A problem is a one-line ConfigError, as for a configuration."""
+    where = source or f"system {plugin.name!r}"
+    resolved = TaskSettings.from_dict(resolve_task(dict(task or {}), plugin.task_defaults, where))
+    choice = PluginSettings(plugin.name, {**plugin.defaults(), **dict(options or {})})
+    return build_system(choice, _OnePlugin(plugin), where, resolved, notices=False)
+
+
+def _first_contract_system(
+    name: str,
+    owner: str,
+    built: System,
+    plugin: SystemPlugin,
+    task: TaskSettings,
+    source: str,
+    notices: bool,
+    refused: Any,
+) -> System:
+    """A system whose build returns a whole System (the first contract): its own dt, horizon …"""
+    if notices and name not in _NOTIFIED:
+        _NOTIFIED.add(name)
+        log_line(
+            f"notice: {owner}: system {name!r} returns a whole System (plugin contract v1, deprecated); "
+            "its task comes from its own options: have build return cacto_cli.contracts.Dynamics"
+        )
+    given = [k for k, v in task.to_dict().items() if k != "regions" and v is not None]
+    if given:
+        raise ConfigError(
+            source,
+            f"task.{given[0]}",
+            f"system {name!r} follows plugin contract v1 and sets its own time step, horizon and "
+            "limits (its system: options); the task: section applies to contract-v2 systems",
+        )
     try:
         system = validate_system(built)
         check_declared_names(plugin, system)
     except PluginContractError as exc:
-        raise _build_failure(
-            "system", choice.name, owner, plugin, options, source, "refused", str(exc)
-        ) from None
+        raise refused(exc) from None
     if system.horizon > MAX_HORIZON:
-        key = "system.horizon" if "horizon" in choice.options else "system"
+        key = "system.horizon" if "horizon" in plugin.defaults() else "system"
         message = f"a horizon of {system.horizon} steps is more than the {MAX_HORIZON} cacto supports"
         raise ConfigError(source, key, message)
+    if task.regions:
+        regions = dict(system.regions)
+        for region, raw in task.regions.items():
+            regions[str(region)] = build_region(
+                source, str(region), raw, system.state_names, system.dt, system.horizon, "task.regions"
+            )
+        system = System(**{**system.__dict__, "regions": regions})
     return system
 
 
@@ -137,91 +228,6 @@ def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, so
         raise _build_failure(
             "cost", choice.name, owner, plugin, options, source, "refused", str(exc)
         ) from None
-
-
-def _finite(source: str, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(source, key, f"expected a finite number, got {brief(value)}")
-    return float(value)
-
-
-def _finite_list(source: str, key: str, value: Any, size: int) -> tuple[float, ...]:
-    if not isinstance(value, list) or len(value) != size:
-        raise ConfigError(
-            source, key, f"expected a list of {size} numbers (one per axis), got {brief(value)}"
-        )
-    return tuple(_finite(source, f"{key}[{i}]", v) for i, v in enumerate(value))
-
-
-def _state_names(source: str, key: str, value: Any, state_names: tuple[str, ...]) -> None:
-    if value not in state_names:
-        raise ConfigError(source, key, f"unknown state {brief(value)}{suggest(str(value), state_names)}")
-
-
-def build_region(
-    source: str, name: str, raw: Any, state_names: tuple[str, ...], dt: float, horizon: int
-) -> Region:
-    """A region of ``evaluation.regions``, every value checked against the system and named by its key."""
-    key = f"evaluation.regions.{name}"
-    if not isinstance(raw, dict):
-        raise ConfigError(source, key, "expected a mapping")
-    for k in raw:
-        if k not in REGION_KEYS:
-            raise ConfigError(source, f"{key}.{k}", f"unknown key{suggest(str(k), REGION_KEYS)}")
-    for k in ("axes", "low", "high", "mesh"):
-        if k not in raw:
-            raise ConfigError(source, f"{key}.{k}", "missing")
-    axes = raw["axes"]
-    if not isinstance(axes, list) or not 1 <= len(axes) <= 2:
-        raise ConfigError(
-            source, f"{key}.axes", f"expected a list of one or two state names, got {brief(axes)}"
-        )
-    for i, axis in enumerate(axes):
-        _state_names(source, f"{key}.axes[{i}]", axis, state_names)
-    low = _finite_list(source, f"{key}.low", raw["low"], len(axes))
-    high = _finite_list(source, f"{key}.high", raw["high"], len(axes))
-    for i, (lo, hi) in enumerate(zip(low, high, strict=True)):
-        if lo > hi:
-            raise ConfigError(source, f"{key}.high[{i}]", f"must be >= low[{i}] = {lo:g}, got {hi:g}")
-    mesh = _finite(source, f"{key}.mesh", raw["mesh"])
-    if mesh <= 0:
-        raise ConfigError(source, f"{key}.mesh", f"must be > 0, got {mesh:g}")
-    fixed_raw, sampled_raw = raw.get("fixed") or {}, raw.get("sampled") or {}
-    for k, table in (("fixed", fixed_raw), ("sampled", sampled_raw)):
-        if not isinstance(table, dict):
-            raise ConfigError(source, f"{key}.{k}", f"expected a mapping of state names, got {brief(table)}")
-        for state in table:
-            _state_names(source, f"{key}.{k}", state, state_names)
-    fixed = {str(s): _finite(source, f"{key}.fixed.{s}", v) for s, v in fixed_raw.items()}
-    sampled = {}
-    for state, pair in sampled_raw.items():
-        lo, hi = _finite_list(source, f"{key}.sampled.{state}", pair, 2)
-        if lo > hi:
-            raise ConfigError(source, f"{key}.sampled.{state}", f"low {lo:g} > high {hi:g}")
-        sampled[str(state)] = (lo, hi)
-    seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
-        raise ConfigError(source, f"{key}.seed", f"expected an integer in [0, 2**32), got {brief(seed)}")
-    t0 = _finite(source, f"{key}.t0", raw.get("t0", 0.0))
-    steps = t0 / dt
-    if abs(steps - round(steps)) > 1e-6 or not 0 <= round(steps) <= horizon - 1:
-        raise ConfigError(
-            source,
-            f"{key}.t0",
-            f"must be a multiple of dt = {dt:g} in [0, {(horizon - 1) * dt:g}], got {t0:g}",
-        )
-    region = Region(name, tuple(axes), low, high, mesh, fixed, sampled, seed, t0)
-    if region.point_count() > MAX_GRID_POINTS:
-        raise ConfigError(
-            source,
-            f"{key}.mesh",
-            f"{mesh:g} gives {region.point_count()} points, more than {MAX_GRID_POINTS}",
-        )
-    try:
-        validate_region(region, state_names)
-    except PluginContractError as exc:
-        raise ConfigError(source, key, str(exc)) from None
-    return region
 
 
 def build_regions(system: System, configured: Mapping[str, Any], source: str) -> dict[str, Region]:

@@ -1,7 +1,8 @@
 """YAML configuration: loading with ``yaml.safe_load``, ``--set`` overrides and schema validation.
 
 A configuration has the sections ``system`` and ``cost`` (a plugin ``name`` plus that plugin's
-options), and the framework's own sections ``to``, ``training``, ``networks``, ``executor`` and
+options), the ``task`` of the system (time step, horizon, sampling box …, see :mod:`cacto_cli.task`)
+and the framework's own sections ``to``, ``training``, ``networks``, ``executor`` and
 ``evaluation``. Every key has a default; a file only states what differs. Every problem is reported
 as one line naming the file and the key, and becomes exit code 2 in the CLI.
 """
@@ -24,6 +25,7 @@ from cacto_cli.contracts import Cost, Region, System
 from cacto_cli.errors import ConfigError, UserInputError, brief
 from cacto_cli.files import atomic_write_text
 from cacto_cli.plugins import get_registry, suggest
+from cacto_cli.progress import log_line
 from cacto_cli.settings import (
     PLUGIN_SECTIONS,
     SCHEMA,
@@ -33,6 +35,7 @@ from cacto_cli.settings import (
     Settings,
     resolve_section,
 )
+from cacto_cli.task import TASK_KEYS, resolve_task, split_legacy_keys
 
 __all__ = [
     "PLUGIN_SECTIONS",
@@ -199,6 +202,10 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     data = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
+        if len(parts) == 2 and parts[0] == "system" and parts[1] in TASK_KEYS and "task" in data:
+            # A configuration with a task: section holds its task keys there (the old name still works).
+            log_line(f"notice: --set {parts[0]}.{parts[1]}: a task key now, read as task.{parts[1]}")
+            parts = ["task", parts[1]]
         node = data
         for part in parts[:-1]:
             child = node.get(part)
@@ -254,13 +261,23 @@ def _validate_plugin_section(
     return out
 
 
-def resolve_settings(data: Mapping[str, Any], source: str, registry: Any = None) -> Settings:
-    """Validate a raw configuration and fill in every default: the typed :class:`Settings`."""
+def resolve_settings(
+    data: Mapping[str, Any], source: str, registry: Any = None, notices: bool = True
+) -> Settings:
+    """Validate a raw configuration and fill in every default: the typed :class:`Settings`.
+
+    Task keys in ``system:`` (the layout before the ``task:`` section) are read as ``task:`` keys,
+    with a one-line notice naming them (``notices``); the result is the same as the new layout's.
+    """
     registry = registry or get_registry()
     for section in data:
         if section not in SECTIONS:
             raise ConfigError(source, str(section), f"unknown section{suggest(str(section), SECTIONS)}")
+    raw_task = data.get("task") or {}
+    if not isinstance(raw_task, dict):
+        raise ConfigError(source, "task", "expected a mapping")
     plugins: dict[str, PluginSettings] = {}
+    task: dict[str, Any] = {}
     for section, table, getter in (
         ("system", registry.systems, registry.system),
         ("cost", registry.costs, registry.cost),
@@ -274,6 +291,14 @@ def resolve_settings(data: Mapping[str, Any], source: str, registry: Any = None)
                 source, f"{section}.name", f"unknown {section} {name!r}{suggest(str(name), table)}"
             )
         plugin = getter(name)
+        if section == "system":
+            raw, raw_task, moved = split_legacy_keys(
+                raw, raw_task, plugin.defaults(), plugin.legacy_task_options, source
+            )
+            if moved and notices:
+                are = "is a task key" if len(moved) == 1 else "are task keys"
+                log_line(f"notice: {source}: {', '.join(moved)} {are} now (read as such; move under task:)")
+            task = resolve_task(raw_task, plugin.task_defaults, source)
         plugins[section] = PluginSettings(
             name, _validate_plugin_section(source, section, raw, plugin.options)
         )
@@ -284,7 +309,7 @@ def resolve_settings(data: Mapping[str, Any], source: str, registry: Any = None)
             raise ConfigError(source, section, "expected a mapping")
         sections[section] = resolve_section(section, raw, source)
     return Settings.from_dict({"system": plugins["system"].to_dict(), "cost": plugins["cost"].to_dict(),
-                               **sections}, source)  # fmt: skip
+                               "task": task, **sections}, source)  # fmt: skip
 
 
 def resolve_config(data: Mapping[str, Any], source: str, registry: Any = None) -> dict[str, Any]:
@@ -301,6 +326,9 @@ class LoadedConfig:
     system: System
     cost: Cost
     regions: dict[str, Region]
+    # A run directory made before the task section: its stored system section (task keys inside),
+    # which keys its evaluation cache as it was keyed then.
+    legacy_system: Mapping[str, Any] | None = None
 
     @property
     def data(self) -> dict[str, Any]:
@@ -310,16 +338,21 @@ class LoadedConfig:
     @property
     def problem_spec(self) -> ProblemSpec:
         """What a TO worker needs to build this problem."""
-        return ProblemSpec(self.settings.system, self.settings.cost, self.settings.to)
+        return ProblemSpec(self.settings.system, self.settings.cost, self.settings.to, self.settings.task)
 
 
-def build_problem_parts(settings: Settings, source: str, plugins: PluginLookup | None = None) -> LoadedConfig:
+def build_problem_parts(
+    settings: Settings,
+    source: str,
+    plugins: PluginLookup | None = None,
+    legacy_system: Mapping[str, Any] | None = None,
+) -> LoadedConfig:
     """Build and validate the system, cost and regions of resolved settings."""
     plugins = plugins or get_registry()
-    system = build_system(settings.system, plugins, source)
+    system = build_system(settings.system, plugins, source, settings.task)
     cost = build_cost(settings.cost, system, plugins, source)
     regions = build_regions(system, settings.evaluation.regions, source)
-    return LoadedConfig(source, settings, system, cost, regions)
+    return LoadedConfig(source, settings, system, cost, regions, legacy_system)
 
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> LoadedConfig:
@@ -329,9 +362,13 @@ def load_config(path: str | Path, overrides: list[str] | None = None) -> LoadedC
     return build_problem_parts(resolve_settings(data, source), source)
 
 
-def load_resolved(resolved: Mapping[str, Any], source: str = "<resolved config>") -> LoadedConfig:
+def load_resolved(
+    resolved: Mapping[str, Any],
+    source: str = "<resolved config>",
+    legacy_system: Mapping[str, Any] | None = None,
+) -> LoadedConfig:
     """Rebuild a configuration already resolved (e.g. the copy stored in a run directory)."""
-    return build_problem_parts(resolve_settings(resolved, source), source)
+    return build_problem_parts(resolve_settings(resolved, source, notices=False), source, None, legacy_system)
 
 
 def dump_config(resolved: Mapping[str, Any], path: str | Path) -> None:

@@ -1,13 +1,19 @@
 """The plugin contract: what a system and a cost provide, and the checks run when one is loaded.
 
-A *system* is the discrete dynamics x_next = f(x, u) with its dimensions, time step, horizon, sampling
-box, normalization and evaluation regions. A *cost* gives the running cost l(x, u) and the terminal
-cost l_T(x) for a given system. Both are CasADi functions: the same function serves trajectory
-optimization, rollouts, the DDP backward pass and the actor's gradient, so there is one source of truth.
+A system plugin's ``build`` returns :class:`Dynamics`: continuous dynamics ẋ = f(x, u) or discrete
+ones x_next = f(x, u, dt), the state and control names, optionally the angle states, an end effector
+and the regions and limits it suggests. The *task* (time step, horizon, integrator, sampling box,
+scales, control limits, evaluation states and regions) is the framework's ``task:`` configuration
+section (:mod:`cacto_cli.task`), which composes the two into the resolved :class:`System` that the
+algorithm uses: the discrete x_next = f(x, u) with everything the algorithm needs to know. A *cost*
+gives the running cost l(x, u) and the terminal cost l_T(x) for that system. Both are CasADi
+functions: the same function serves trajectory optimization, rollouts, the DDP backward pass and the
+actor's gradient, so there is one source of truth.
 
 Plugins hand the framework a :class:`SystemPlugin` or :class:`CostPlugin`: a name, the options it
 accepts (with their defaults, which also fix the option types) and a ``build`` function. Options come
-from the ``system:`` or ``cost:`` section of the YAML configuration.
+from the ``system:`` or ``cost:`` section of the YAML configuration. A ``build`` that returns a whole
+:class:`System` (the first contract, with its own dt, horizon …) still works, with a notice.
 """
 
 from __future__ import annotations
@@ -159,6 +165,73 @@ class System:
 
 
 @dataclass(frozen=True)
+class Dynamics:
+    """What a system plugin's ``build`` returns: the dynamics and names, never the task.
+
+    Exactly one of ``continuous`` (ẋ = f(x, u): inputs (n, 1) and (m, 1), output (n, 1)), which the
+    framework integrates with the task's integrator, and ``discrete`` (x_next = f(x, u, dt): a third
+    input (1, 1), the task's time step). ``second_order``: the state is [q, q̇] with the first half's
+    derivative the second half (what ``semi_implicit_euler`` needs). ``end_effector``: p(x), a
+    position of any dimension (default: the state itself). The other fields are suggestions the
+    task uses where the configuration leaves them unset (``null``): ``sampling_low``/``sampling_high``
+    (the box of initial states), ``control_max``, ``evaluation_states`` (rows of n) and ``regions``.
+    """
+
+    state_names: tuple[str, ...]
+    control_names: tuple[str, ...]
+    continuous: ca.Function | None = None
+    discrete: ca.Function | None = None
+    second_order: bool = False
+    end_effector: ca.Function | None = None
+    angle_states: tuple[str, ...] = ()
+    sampling_low: Any = None
+    sampling_high: Any = None
+    control_max: Any = None
+    evaluation_states: Any = None
+    regions: Mapping[str, Region] = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        """State dimension."""
+        return len(self.state_names)
+
+    @property
+    def m(self) -> int:
+        """Control dimension."""
+        return len(self.control_names)
+
+
+def validate_dynamics(dynamics: Any) -> Dynamics:
+    """Check what a system plugin built against the contract; raise PluginContractError naming it."""
+    if not isinstance(dynamics, Dynamics):
+        raise PluginContractError(
+            f"build() must return cacto_cli.contracts.Dynamics, got {type(dynamics).__name__}"
+        )
+    names = (*dynamics.state_names, *dynamics.control_names)
+    if not all(isinstance(name, str) and name for name in names):
+        raise PluginContractError("state_names and control_names must be non-empty strings")
+    n, m = dynamics.n, dynamics.m
+    if n == 0 or m == 0:
+        raise PluginContractError("state_names and control_names must not be empty")
+    if len(set(dynamics.state_names)) != n or len(set(dynamics.control_names)) != m:
+        raise PluginContractError("state_names and control_names must be distinct")
+    if (dynamics.continuous is None) == (dynamics.discrete is None):
+        raise PluginContractError("give exactly one of continuous (f(x, u)) and discrete (f(x, u, dt))")
+    if dynamics.continuous is not None:
+        _function_shape_check(dynamics.continuous, "continuous dynamics", [n, m], [n])
+    else:
+        _function_shape_check(dynamics.discrete, "discrete dynamics", [n, m, 1], [n])
+    if dynamics.second_order and n % 2:
+        raise PluginContractError(f"second_order needs a state [q, q̇] of even size, got n={n}")
+    if dynamics.end_effector is not None:
+        _function_shape_check(dynamics.end_effector, "end_effector", [n], [ANY_ROWS])
+    validate_angle_states(tuple(dynamics.angle_states), dynamics.state_names)
+    for region in dynamics.regions.values():
+        validate_region(region, dynamics.state_names)
+    return dynamics
+
+
+@dataclass(frozen=True)
 class CostTerm:
     """One named, weighted term of a cost: weight · running(x, u) and/or weight · terminal(x)."""
 
@@ -220,7 +293,8 @@ class SystemPlugin(_PluginOptions):
     # The options: a dataclass type (a schema, see cacto_cli.plugin_options; build gets an instance)
     # or a mapping of defaults whose types are the options' types (build gets a mapping).
     options: Mapping[str, Any] | type
-    build: Callable[[Any], System]
+    # Returns Dynamics (or, the first contract, a whole System).
+    build: Callable[[Any], Dynamics | System]
     # A cheap check, run without building, of what keeps the system from being used here (a missing
     # optional dependency): the reason, or "" when it can be used.
     availability: Callable[[], str] | None = None
@@ -228,6 +302,12 @@ class SystemPlugin(_PluginOptions):
     # them without building, and a build must return exactly these.
     state_names: tuple[str, ...] = ()
     control_names: tuple[str, ...] = ()
+    # The task values this system suggests (``task:`` keys: dt, horizon, integrator, sampling box …),
+    # which the configuration's ``task:`` section overrides.
+    task_defaults: Mapping[str, Any] = field(default_factory=dict)
+    # Options that configurations written before the task section gave this system and that are
+    # task keys now under another name (old option -> task key), e.g. {"torque_max": "control_max"}.
+    legacy_task_options: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -309,7 +389,7 @@ def validate_system(system: Any) -> System:
     return system
 
 
-def check_declared_names(plugin: SystemPlugin, system: System) -> None:
+def check_declared_names(plugin: SystemPlugin, system: System | Dynamics) -> None:
     """A built system has the state and control names its plugin declares (when it declares them)."""
     for label, declared, built in (
         ("state_names", plugin.state_names, system.state_names),

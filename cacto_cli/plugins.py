@@ -28,6 +28,7 @@ from typing import Any
 import pluggy
 
 from cacto_cli import hookimpl, hookspecs
+from cacto_cli.composing import system_from_built
 from cacto_cli.contracts import (
     CostPlugin,
     PluginContext,
@@ -36,8 +37,6 @@ from cacto_cli.contracts import (
     PluginUnavailableError,
     System,
     SystemPlugin,
-    check_declared_names,
-    validate_system,
 )
 from cacto_cli.errors import UserInputError
 
@@ -206,8 +205,7 @@ class Registry:
             plugin = self.system(name)
             owner = self.owner("system", name)
             try:
-                system = validate_system(plugin.build(plugin.build_input(plugin.defaults())))
-                check_declared_names(plugin, system)
+                system = system_from_built(plugin, plugin.build(plugin.build_input(plugin.defaults())))
                 self._checked[key] = system
             except PluginUnavailableError as exc:
                 raise UserInputError(f"system {name!r} is not available: {exc}") from None

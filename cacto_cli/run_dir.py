@@ -59,13 +59,32 @@ def _holds_files(folder: Path) -> bool:
     return any(entry.name != LOCK_FILE for entry in folder.iterdir())
 
 
-class RunDir:
-    """A training run's directory; open one with :meth:`open` (existing) or :meth:`create` (new)."""
+def legacy_config_hash(settings: Settings, legacy_system: dict[str, Any]) -> str:
+    """The hash that the code before the ``task:`` section gave a run directory: the same sections,
+    with the task keys inside its stored ``system:`` section and no ``task:`` section."""
+    resolved = {k: v for k, v in settings.to_dict().items() if k != "task"}
+    return run_config_hash({**resolved, "system": copy.deepcopy(legacy_system)})
 
-    def __init__(self, path: str | os.PathLike[str], resolved: dict[str, Any], settings: Settings) -> None:
+
+class RunDir:
+    """A training run's directory; open one with :meth:`open` (existing) or :meth:`create` (new).
+
+    A run made before the ``task:`` section (its config.yaml has the task keys in ``system:``) keeps
+    that layout: ``legacy_system`` is its stored system section, its checkpoints carry the hash of
+    that layout (:func:`legacy_config_hash`), and its evaluation cache is keyed as it was then.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        resolved: dict[str, Any],
+        settings: Settings,
+        legacy_system: dict[str, Any] | None = None,
+    ) -> None:
         self.path = Path(path)
         self.resolved = resolved
         self.settings = settings
+        self.legacy_system = legacy_system
         self._lock = DirectoryLock(self.path / LOCK_FILE)
         self._created = False  # whether this object made the folder (remove() deletes it then)
 
@@ -85,9 +104,10 @@ class RunDir:
         config = folder / CONFIG_FILE
         if not config.is_file():
             raise UserInputError(f"{folder}: not a cacto run directory (no {CONFIG_FILE})")
-        resolved = read_yaml(config)
-        settings = resolve_settings(resolved, str(config))
-        return cls(folder, settings.to_dict(), settings)
+        stored = read_yaml(config)
+        settings = resolve_settings(stored, str(config), notices=False)
+        legacy = stored.get("system") if "task" not in stored else None
+        return cls(folder, settings.to_dict(), settings, copy.deepcopy(legacy) if legacy else None)
 
     @classmethod
     def create(
@@ -168,7 +188,11 @@ class RunDir:
         """Store changed settings (on resume only keys outside the configuration hash change)."""
         self.settings = settings
         self.resolved = settings.to_dict()
-        dump_config(self.resolved, self.config_path)
+        stored = self.resolved
+        if self.legacy_system is not None:  # a run made before the task section keeps its layout
+            stored = {k: v for k, v in stored.items() if k != "task"}
+            stored["system"] = copy.deepcopy(self.legacy_system)
+        dump_config(stored, self.config_path)
 
     def use_executor(self, overrides: list[str]) -> None:
         """Run this invocation's TO elsewhere: ``executor.*`` overrides (``--set``) applied in memory,
@@ -234,13 +258,22 @@ class RunDir:
 
     @property
     def config_hash(self) -> str:
-        """:func:`run_config_hash` of the stored configuration."""
+        """:func:`run_config_hash` of the resolved configuration (what new checkpoints carry)."""
         return run_config_hash(self.resolved)
+
+    def accepts_hash(self, digest: str) -> bool:
+        """Whether a checkpoint's configuration hash is this run's (in its layout before the task
+        section too, for a run made then)."""
+        if digest == self.config_hash:
+            return True
+        return self.legacy_system is not None and digest == legacy_config_hash(
+            self.settings, self.legacy_system
+        )
 
     @cached_property
     def loaded(self) -> LoadedConfig:
         """The run's system, cost and regions, built on first use."""
-        return load_resolved(self.resolved, str(self.config_path))
+        return load_resolved(self.resolved, str(self.config_path), self.legacy_system)
 
     # -- checkpoints -------------------------------------------------------------------------------
     def checkpoint_path(self, updates: int) -> Path:
@@ -285,7 +318,7 @@ class RunDir:
         from cacto_cli.learning.checkpoint import load_checkpoint
 
         checkpoint = load_checkpoint(path)
-        if checkpoint.config_hash != self.config_hash:
+        if not self.accepts_hash(checkpoint.config_hash):
             raise UserInputError(
                 f"{path}: written for a different configuration than {self.config_path} "
                 "(was config.yaml edited?)"

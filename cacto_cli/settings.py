@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from cacto_cli.errors import ConfigError, InvalidArgument, brief
+from cacto_cli.task import TaskSettings
 
 # --------------------------------------------------------------------------------------------------
 # Declaring a field
@@ -220,7 +221,9 @@ SECTION_TYPES: dict[str, type] = {
     "evaluation": EvaluationSettings,
 }
 PLUGIN_SECTIONS = ("system", "cost")
-SECTIONS = (*PLUGIN_SECTIONS, *SECTION_TYPES)
+# ``task:`` is the framework's, with defaults its system suggests (cacto_cli.task).
+TASK_SECTION = "task"
+SECTIONS = (*PLUGIN_SECTIONS, TASK_SECTION, *SECTION_TYPES)
 
 # Keys that may change when a run is resumed (they do not alter what the run computed so far); they
 # are left out of the configuration hash that a checkpoint must match. The robustness settings of TO
@@ -252,10 +255,12 @@ class Settings:
     networks: NetworkSettings = field(default_factory=NetworkSettings)
     executor: ExecutorSettings = field(default_factory=ExecutorSettings)
     evaluation: EvaluationSettings = field(default_factory=EvaluationSettings)
+    task: TaskSettings = field(default_factory=TaskSettings)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain data: what config.yaml holds and what is hashed."""
-        out: dict[str, Any] = {"system": self.system.to_dict(), "cost": self.cost.to_dict()}
+        out: dict[str, Any] = {"system": self.system.to_dict(), "task": self.task.to_dict()}
+        out["cost"] = self.cost.to_dict()
         for section in SECTION_TYPES:
             out[section] = section_to_dict(getattr(self, section))
         return out
@@ -269,16 +274,19 @@ class Settings:
             PluginSettings.from_dict(resolved["system"]),
             PluginSettings.from_dict(resolved["cost"]),
             **sections,
+            task=TaskSettings.from_dict(resolved.get("task") or {}),
         )
 
 
 @dataclass(frozen=True)
 class ProblemSpec:
-    """What a TO worker needs to build its problem: the two plugins with their options, the TO settings."""
+    """What a TO worker needs to build its problem: the two plugins with their options, the TO
+    settings and the task (time step, horizon, integrator … of the system)."""
 
     system: PluginSettings
     cost: PluginSettings
     to: TOSettings = field(default_factory=TOSettings)
+    task: TaskSettings = field(default_factory=TaskSettings)
 
 
 def check_workers(workers: int) -> int:

@@ -3,7 +3,8 @@
 One call checks what the framework relies on, and raises :class:`ContractViolation` (an
 ``AssertionError``, so pytest shows it as a failed test) naming the first problem:
 
-- the plugin builds with its default options (or the ones given), and the result passes the
+- the plugin builds with its default options (or the ones given), is composed with the task it
+  suggests (or those ``task:`` keys given) as a configuration would, and the result passes the
   contract's checks (shapes, declared state and control names, sampling box, limits, regions);
 - the dynamics, the end effector and the costs are finite at random states of the sampling box and
   controls within the limits;
@@ -39,6 +40,7 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import plugin_options
+from cacto_cli.composing import system_from_built
 from cacto_cli.contracts import (
     Cost,
     CostPlugin,
@@ -46,11 +48,11 @@ from cacto_cli.contracts import (
     PluginOptionError,
     System,
     SystemPlugin,
-    check_declared_names,
     validate_cost,
-    validate_system,
 )
+from cacto_cli.errors import ConfigError
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.task import TaskSettings, resolve_task
 from cacto_cli.to.engine import SolveResult, TrajectoryOptimizer
 
 __all__ = [
@@ -199,14 +201,16 @@ def check_system(
     rtol: float = RTOL,
     atol: float = ATOL,
     report: ContractReport | None = None,
+    task: Mapping[str, Any] | None = None,
 ) -> System:
-    """Build the system (defaults, or ``options`` over them) and check it; returns it."""
+    """Build the system (defaults, or ``options`` over them) with the task it suggests (``task``
+    keys over it), compose it as a configuration would, and check it; returns it."""
     try:
-        system = validate_system(plugin.build(_input(plugin, options)))
-        check_declared_names(plugin, system)
+        resolved = TaskSettings.from_dict(resolve_task(dict(task or {}), plugin.task_defaults, "task"))
+        system = system_from_built(plugin, plugin.build(_input(plugin, options)), resolved)
     except PluginOptionError as exc:
         raise ContractViolation(f"{plugin.name}: option {exc.key}: {exc.message}") from None
-    except PluginContractError as exc:
+    except (PluginContractError, ConfigError) as exc:
         raise ContractViolation(f"system {plugin.name!r}: {exc}") from None
     xs, us = _sample(system, samples, seed)
     _check_finite(
@@ -293,10 +297,11 @@ def check_plugin(
     samples: int = 8,
     seed: int = 0,
     solve_horizon: int = 10,
+    task: Mapping[str, Any] | None = None,
 ) -> ContractReport:
     """Every check above for a system and (optionally) a cost paired with it, and one short solve."""
     report = ContractReport(system=None)  # type: ignore[arg-type]
-    system = check_system(system_plugin, system_options, samples=samples, seed=seed, report=report)
+    system = check_system(system_plugin, system_options, samples=samples, seed=seed, report=report, task=task)
     if cost_plugin is not None:
         cost = check_cost(cost_plugin, system, cost_options, samples=samples, seed=seed, report=report)
         if solve_horizon > 0:
@@ -315,12 +320,14 @@ class PluginContractTest:
     system_plugin: ClassVar[SystemPlugin]
     cost_plugin: ClassVar[CostPlugin | None] = None
     system_options: ClassVar[Mapping[str, Any]] = {}
+    # ``task:`` keys over the task the system suggests (dt, integrator, control_max …).
+    task: ClassVar[Mapping[str, Any]] = {}
     cost_options: ClassVar[Mapping[str, Any]] = {}
     samples: ClassVar[int] = 8
     solve_horizon: ClassVar[int] = 10
 
     def _system(self) -> System:
-        return check_system(self.system_plugin, self.system_options, samples=self.samples)
+        return check_system(self.system_plugin, self.system_options, samples=self.samples, task=self.task)
 
     def test_system_contract(self) -> None:
         """The system builds, is finite over the sampling box and its Jacobians are right."""

@@ -2,6 +2,7 @@
 # Defaults of the reference implementation; every key not listed here takes its default.
 system:
   name: double_integrator
+task:
   dt: 0.05
   horizon: 200                 # T: 10 s episodes
   sampling_low: [-15.0, -15.0, -6.0, -6.0]

@@ -1,6 +1,7 @@
 # CACTO-SL on the Dubins car (state x, y, theta, v, a; controls heading rate and jerk), reach-avoid.
 system:
   name: dubins
+task:
   dt: 0.05
   horizon: 500                 # T: 25 s episodes
   sampling_low: [-15.0, -15.0, -3.141592653589793, -10.0, -3.0]

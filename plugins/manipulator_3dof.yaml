@@ -6,6 +6,7 @@
 # schedule is shorter than the reference's (docs/results.md says how it was chosen).
 system:
   name: manipulator_3dof
+task:
   dt: 0.05
   horizon: 100                 # T: 5 s episodes
   integrator: semi_implicit_euler

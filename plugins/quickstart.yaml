@@ -2,6 +2,7 @@
 # few updates. For smoke tests and the quickstart; use double_integrator.yaml for real results.
 system:
   name: double_integrator
+task:
   horizon: 60
 cost:
   name: reach_avoid

@@ -1,8 +1,10 @@
 """Robots from URDF: the generic ``urdf`` system, the 3-DOF planar manipulator and the UR5.
 
 State x = [q, q̇] of the actuated joints (names ``q_<joint>``, ``v_<joint>``), control u = τ
-(``tau_<joint>``); the dynamics come from ``urdf_dynamics`` (adam-robotics, CasADi) and the end
-effector is the (x, y) position of a link frame. All three need the ``robots`` extra; without it
+(``tau_<joint>``); the continuous dynamics ẋ = [q̇, q̈] come from ``urdf_dynamics`` (adam-robotics,
+CasADi; the task's integrator discretizes them) and the end effector is the (x, y) position of a
+link frame. Each suggests the URDF's effort limits as control limits and q ∈ [−π, π],
+q̇ ∈ [−π/4, π/4] as the sampling box. All three need the ``robots`` extra; without it
 they are registered as unavailable and using one says what to install.
 """
 
@@ -15,15 +17,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cacto_cli.contracts import (
-    PluginOptionError,
-    PluginUnavailableError,
-    Region,
-    System,
-    SystemPlugin,
-    check_sampling_box,
-    check_time_grid,
-)
+from cacto_cli.contracts import Dynamics, PluginOptionError, PluginUnavailableError, Region, SystemPlugin
 from cacto_cli.errors import brief
 from cacto_plugins import urdf_dynamics as ud
 
@@ -50,13 +44,6 @@ def _numbers(options: Mapping[str, Any], key: str, size: int, allow_empty: bool 
     return np.asarray(value, dtype=float)
 
 
-def _common(options: Mapping[str, Any]) -> tuple[float, int]:
-    dt = float(options["dt"])
-    horizon = options["horizon"]
-    check_time_grid(dt, horizon)  # the contract's rules, named by option
-    return dt, horizon
-
-
 def joint_region(name: str, position_names: list[str], mesh: float = JOINT_REGION_MESH) -> Region:
     """One turn of the first two joints (or the only one) on a grid, other joints and velocities 0."""
     axes = tuple(position_names[:2])
@@ -73,9 +60,8 @@ def build_robot(
     options: Mapping[str, Any],
     name: str,
     regions: Callable[[list[str]], dict[str, Region]],
-) -> System:
-    """A System from the URDF options shared by every robot plugin (see the README's table)."""
-    dt, horizon = _common(options)
+) -> Dynamics:
+    """The dynamics from the URDF options shared by every robot plugin (see the README's table)."""
     path = ud.resolve_urdf(str(options["urdf"]))
     description = ud.read_urdf(path)
     joints = options["joints"]
@@ -85,17 +71,9 @@ def build_robot(
     frame = ud.check_frame(description, str(options["end_effector"]))
     n = len(joints)
 
-    torque_max = _numbers(options, "torque_max", n)
-    if torque_max is None:
-        efforts = [description.joint(j).effort for j in joints]
-        missing = [j for j, e in zip(joints, efforts, strict=True) if not e or e <= 0]
-        if missing:
-            raise PluginOptionError(
-                "torque_max", f"the URDF gives no positive effort limit for {', '.join(missing)}: set it"
-            )
-        torque_max = np.asarray(efforts, dtype=float)
-    if np.any(torque_max <= 0):
-        raise PluginOptionError("torque_max", f"must be positive, got {torque_max.tolist()}")
+    # The URDF's effort limits, suggested as the task's control limits (none if one is missing).
+    efforts = [description.joint(j).effort for j in joints]
+    torque_max = efforts if all(e and e > 0 for e in efforts) else None
     damping = _numbers(options, "damping", n)
     if damping is None:
         damping = np.asarray([description.joint(j).damping for j in joints], dtype=float)
@@ -103,47 +81,32 @@ def build_robot(
         raise PluginOptionError("damping", f"must be >= 0, got {damping.tolist()}")
     gravity = _numbers(options, "gravity", 3, allow_empty=False)
     assert gravity is not None
-    integrator = options["integrator"]
-    if integrator not in ud.INTEGRATORS:
-        raise PluginOptionError(
-            "integrator", f"must be one of {', '.join(ud.INTEGRATORS)}, got {integrator!r}"
-        )
-    substeps = options["substeps"]
-    if not isinstance(substeps, int) or isinstance(substeps, bool) or substeps < 1:
-        raise PluginOptionError("substeps", f"must be an integer >= 1, got {substeps!r}")
-
-    low = _numbers(options, "sampling_low", 2 * n)
-    high = _numbers(options, "sampling_high", 2 * n)
-    default_high = np.r_[np.full(n, DEFAULT_POSITION_RANGE), np.full(n, DEFAULT_VELOCITY_RANGE)]
-    low = -default_high if low is None else low
-    high = default_high if high is None else high
-    check_sampling_box(low, high)
 
     ud.require_adam()
     acceleration = ud.forward_dynamics(path, tuple(joints), tuple(gravity.tolist()), tuple(damping.tolist()))
-    dynamics = ud.discretize(acceleration, dt, integrator, substeps)
     position = ud.frame_position(path, tuple(joints), frame)
 
-    x = ca.SX.sym("x", 2 * n)
+    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
+    continuous = ca.Function(
+        "f", [x, u], [ca.vertcat(x[n:], acceleration(x[:n], x[n:], u))], ["x", "u"], ["x_dot"]
+    )
     end_effector = ca.Function("p", [x], [position(x[:n])[0:2]], ["x"], ["p"])
     position_names = [f"q_{j}" for j in joints]
     state_names = (*position_names, *(f"v_{j}" for j in joints))
     angles = tuple(f"q_{j}" for j in joints if description.joint(j).kind in ud.ANGLE_TYPES)
-    return System(
-        name=name,
+    box = np.r_[np.full(n, DEFAULT_POSITION_RANGE), np.full(n, DEFAULT_VELOCITY_RANGE)]
+    return Dynamics(
         state_names=state_names,
         control_names=tuple(f"tau_{j}" for j in joints),
-        dt=dt,
-        horizon=horizon,
-        dynamics=dynamics,
+        continuous=continuous,
+        second_order=True,
         end_effector=end_effector,
-        sampling_low=low,
-        sampling_high=high,
-        state_scale=np.maximum(np.abs(low), np.abs(high)),
-        control_max=torque_max,
-        regions=regions(position_names),
-        evaluation_states=_evaluation_states(options, n),
         angle_states=angles,
+        sampling_low=-box,
+        sampling_high=box,
+        control_max=torque_max,
+        evaluation_states=_evaluation_states(options, n),
+        regions=regions(position_names),
     )
 
 
@@ -175,23 +138,20 @@ def joint_regions(position_names: list[str]) -> dict[str, Region]:
 
 # Options shared by the three robots; each plugin overrides the defaults it needs.
 URDF_OPTIONS: dict[str, Any] = {
-    "dt": 0.05,
-    "horizon": 100,
     "urdf": "manipulator_3dof.urdf",
     "joints": [],
     "end_effector": "",
-    "torque_max": [],
     "damping": [],
     "gravity": [0.0, 0.0, -9.81],
-    "integrator": "semi_implicit_euler",
-    "substeps": 1,
-    "sampling_low": [],
-    "sampling_high": [],
     "evaluation_positions": [],
 }
+# The task the robots suggest; the sampling box and the control limits come from the build.
+URDF_TASK: dict[str, Any] = {"dt": 0.05, "horizon": 100, "integrator": "semi_implicit_euler", "substeps": 1}
+# Before the task section, the control limits were the robots' option torque_max.
+URDF_LEGACY = {"torque_max": "control_max"}
 
 
-def build_urdf(options: Mapping[str, Any]) -> System:
+def build_urdf(options: Mapping[str, Any]) -> Dynamics:
     """Any fixed-base URDF robot."""
     ud.require_adam()
     return build_robot(options, "urdf", joint_regions)
@@ -203,6 +163,8 @@ URDF = SystemPlugin(
     options=URDF_OPTIONS,
     build=build_urdf,
     availability=lambda: ud.adam_missing(),
+    task_defaults=URDF_TASK,
+    legacy_task_options=URDF_LEGACY,
 )
 
 
@@ -222,7 +184,7 @@ MANIPULATOR_EVALUATION_POSITIONS = [
 ]
 
 
-def build_manipulator_3dof(options: Mapping[str, Any]) -> System:
+def build_manipulator_3dof(options: Mapping[str, Any]) -> Dynamics:
     """The planar 3-link arm of plugins/urdf/manipulator_3dof.urdf."""
     ud.require_adam()
     return build_robot(options, "manipulator_3dof", joint_regions)
@@ -238,6 +200,8 @@ MANIPULATOR_3DOF = SystemPlugin(
     },
     build=build_manipulator_3dof,
     availability=lambda: ud.adam_missing(),
+    task_defaults=URDF_TASK,
+    legacy_task_options=URDF_LEGACY,
 )
 
 
@@ -262,7 +226,7 @@ def ur5_missing() -> str:
     return ""
 
 
-def build_ur5(options: Mapping[str, Any]) -> System:
+def build_ur5(options: Mapping[str, Any]) -> Dynamics:
     """Universal Robots UR5 (six revolute joints) from the example-robot-data package."""
     ud.require_adam()
     if options["urdf"] == UR5_URDF and ud.example_robot_data_dir() is None:
@@ -277,13 +241,14 @@ UR5 = SystemPlugin(
     description="UR5 arm from example-robot-data (adam-robotics dynamics, gravity); end effector tool0",
     options={
         **URDF_OPTIONS,
-        "dt": 0.01,
         "urdf": UR5_URDF,
         "end_effector": "tool0",
         "evaluation_positions": UR5_EVALUATION_POSITIONS,
     },
     build=build_ur5,
     availability=lambda: ur5_missing(),
+    task_defaults={**URDF_TASK, "dt": 0.01},
+    legacy_task_options=URDF_LEGACY,
 )
 
 ROBOT_SYSTEMS = [URDF, MANIPULATOR_3DOF, UR5]

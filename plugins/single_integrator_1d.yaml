@@ -2,12 +2,13 @@
 # different depth. Naive TO from different x0 ends in three basins; CACTO-SL learns to reach the deepest.
 system:
   name: single_integrator_1d
+  mesh: 0.25                   # grid spacing of the evaluation region "line"
+task:
   dt: 0.05
   horizon: 100                 # 5 s episodes
   sampling_low: [-5.0]
   sampling_high: [5.0]
   control_max: [5.0]
-  mesh: 0.25                   # grid spacing of the evaluation region "line"
 cost:
   name: three_minima
   centers: [-3.0, 0.0, 3.0]

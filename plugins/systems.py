@@ -1,4 +1,8 @@
-"""Built-in systems: the 1-D toy, the 2-D single and double integrators, the Dubins car, the robots."""
+"""Built-in systems: the 1-D toy, the 2-D single and double integrators, the Dubins car, the robots.
+
+Each gives its dynamics as a discrete step x_next = f(x, u, dt) (the reference's schemes) and
+suggests its task (time step, horizon, sampling box, control limits) in ``task_defaults``.
+"""
 
 from __future__ import annotations
 
@@ -11,47 +15,17 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import hookimpl
-from cacto_cli.contracts import (
-    PluginContractError,
-    PluginOptionError,
-    Region,
-    System,
-    SystemPlugin,
-    check_system_fields,
-)
+from cacto_cli.contracts import Dynamics, PluginContractError, PluginOptionError, Region, SystemPlugin
 from cacto_plugins.robots import ROBOT_SYSTEMS
 
 URDF_DIR = Path(__file__).parent / "urdf"
+# The 1-D toy's suggested sampling box; its region "line" spans it.
+SINGLE_INTEGRATOR_1D_BOX = (-5.0, 5.0)
 
 # Evaluation initial states of `cacto evaluate` for the planar systems (positions; the rest zero).
 PLANAR_EVALUATION_POSITIONS = [
     (2, 0), (10, 0), (10, -10), (10, 10), (-10, 10), (-10, -10), (12, 2), (12, -2), (15, 0),
 ]  # fmt: skip
-
-
-def _float_list(options: Mapping[str, Any], key: str, size: int) -> np.ndarray:
-    value = np.asarray(options[key], dtype=float)
-    if value.shape != (size,):
-        raise PluginOptionError(key, f"must be a list of {size} numbers, got {options[key]!r}")
-    return value
-
-
-def _common(options: Mapping[str, Any], n: int, m: int) -> dict[str, Any]:
-    dt = float(options["dt"])
-    horizon = options["horizon"]
-    low = _float_list(options, "sampling_low", n)
-    high = _float_list(options, "sampling_high", n)
-    control_max = _float_list(options, "control_max", m)
-    check_system_fields(dt, horizon, low, high, control_max)  # the contract's rules, named by option
-    return {
-        "dt": dt,
-        "horizon": horizon,
-        "sampling_low": low,
-        "sampling_high": high,
-        # Normalization scales are the half-widths of the sampling box (time is scaled by T*dt).
-        "state_scale": np.maximum(np.abs(low), np.abs(high)),
-        "control_max": control_max,
-    }
 
 
 def _planar_regions(sampled: Mapping[str, tuple[float, float]] | None = None) -> dict[str, Region]:
@@ -68,42 +42,37 @@ def _planar_evaluation_states(n: int) -> np.ndarray:
     return states
 
 
-def build_single_integrator_1d(options: Mapping[str, Any]) -> System:
+def _step(x: ca.SX, u: ca.SX, dt: ca.SX, x_next: ca.SX) -> ca.Function:
+    return ca.Function("f", [x, u, dt], [x_next], ["x", "u", "dt"], ["x_next"])
+
+
+def build_single_integrator_1d(options: Mapping[str, Any]) -> Dynamics:
     """x_{t+1} = x_t + dt·u on a line; the paper's toy problem."""
-    common = _common(options, 1, 1)
-    x, u = ca.SX.sym("x", 1), ca.SX.sym("u", 1)
-    dynamics = ca.Function("f", [x, u], [x + common["dt"] * u], ["x", "u"], ["x_next"])
+    x, u, dt = ca.SX.sym("x", 1), ca.SX.sym("u", 1), ca.SX.sym("dt")
     end_effector = ca.Function("p", [x], [ca.vertcat(x[0], 0)], ["x"], ["p"])
-    lo, hi = float(common["sampling_low"][0]), float(common["sampling_high"][0])
+    lo, hi = SINGLE_INTEGRATOR_1D_BOX
     regions = {"line": Region("line", ("x",), (lo,), (hi,), float(options["mesh"]))}
-    evaluation = np.linspace(lo, hi, 9).reshape(-1, 1)
-    return System(
-        name="single_integrator_1d",
+    return Dynamics(
         state_names=("x",),
         control_names=("u",),
-        dynamics=dynamics,
+        discrete=_step(x, u, dt, x + dt * u),
         end_effector=end_effector,
         regions=regions,
-        evaluation_states=evaluation,
-        **common,
+        evaluation_states=np.linspace(lo, hi, 9).reshape(-1, 1),
     )
 
 
-def build_single_integrator(options: Mapping[str, Any]) -> System:
+def build_single_integrator(options: Mapping[str, Any]) -> Dynamics:
     """Planar single integrator: the position moves with the commanded velocity."""
-    common = _common(options, 2, 2)
-    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
-    dynamics = ca.Function("f", [x, u], [x + common["dt"] * u], ["x", "u"], ["x_next"])
+    x, u, dt = ca.SX.sym("x", 2), ca.SX.sym("u", 2), ca.SX.sym("dt")
     end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
-    return System(
-        name="single_integrator",
+    return Dynamics(
         state_names=("x", "y"),
         control_names=("vx", "vy"),
-        dynamics=dynamics,
+        discrete=_step(x, u, dt, x + dt * u),
         end_effector=end_effector,
         regions=_planar_regions(),
         evaluation_states=_planar_evaluation_states(2),
-        **common,
     )
 
 
@@ -140,35 +109,27 @@ def point_mass_acceleration_model(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
     return mass_matrix, bias
 
 
-def build_double_integrator(options: Mapping[str, Any]) -> System:
+def build_double_integrator(options: Mapping[str, Any]) -> Dynamics:
     """Planar point mass from the URDF, explicit Euler: q+ = q + dt·v, v+ = v + dt·a."""
-    common = _common(options, 4, 2)
     urdf = Path(options["urdf"]) if options["urdf"] else URDF_DIR / "point_mass.urdf"
     mass_matrix, bias = point_mass_acceleration_model(urdf)
-    dt = common["dt"]
-    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
+    x, u, dt = ca.SX.sym("x", 4), ca.SX.sym("u", 2), ca.SX.sym("dt")
     q, v = x[0:2], x[2:4]
     acceleration = ca.mtimes(ca.DM(np.linalg.inv(mass_matrix)), u - ca.DM(bias))
-    x_next = ca.vertcat(q + dt * v, v + dt * acceleration)
-    dynamics = ca.Function("f", [x, u], [x_next], ["x", "u"], ["x_next"])
     end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
-    return System(
-        name="double_integrator",
+    return Dynamics(
         state_names=("x", "y", "vx", "vy"),
         control_names=("ax", "ay"),
-        dynamics=dynamics,
+        discrete=_step(x, u, dt, ca.vertcat(q + dt * v, v + dt * acceleration)),
         end_effector=end_effector,
         regions=_planar_regions(),
         evaluation_states=_planar_evaluation_states(4),
-        **common,
     )
 
 
-def build_dubins(options: Mapping[str, Any]) -> System:
+def build_dubins(options: Mapping[str, Any]) -> Dynamics:
     """The paper's car: heading rate and jerk as controls, second-order position update."""
-    common = _common(options, 5, 2)
-    dt = common["dt"]
-    x, u = ca.SX.sym("x", 5), ca.SX.sym("u", 2)
+    x, u, dt = ca.SX.sym("x", 5), ca.SX.sym("u", 2), ca.SX.sym("dt")
     px, py, theta, v, a = x[0], x[1], x[2], x[3], x[4]
     omega, jerk = u[0], u[1]
     x_next = ca.vertcat(
@@ -178,31 +139,28 @@ def build_dubins(options: Mapping[str, Any]) -> System:
         v + dt * a,
         a + dt * jerk,
     )
-    dynamics = ca.Function("f", [x, u], [x_next], ["x", "u"], ["x_next"])
     end_effector = ca.Function("p", [x], [x[0:2]], ["x"], ["p"])
-    return System(
-        name="dubins",
+    return Dynamics(
         state_names=("x", "y", "theta", "v", "a"),
         control_names=("omega", "jerk"),
-        dynamics=dynamics,
+        discrete=_step(x, u, dt, x_next),
         end_effector=end_effector,
         regions=_planar_regions({"theta": (-math.pi, math.pi)}),
         evaluation_states=_planar_evaluation_states(5),
         angle_states=("theta",),
-        **common,
     )
 
 
 SINGLE_INTEGRATOR_1D = SystemPlugin(
     name="single_integrator_1d",
     description="1-D single integrator x+ = x + dt·u (the paper's toy problem)",
-    options={
+    options={"mesh": 0.25},
+    task_defaults={
         "dt": 0.05,
         "horizon": 100,
-        "sampling_low": [-5.0],
-        "sampling_high": [5.0],
+        "sampling_low": [SINGLE_INTEGRATOR_1D_BOX[0]],
+        "sampling_high": [SINGLE_INTEGRATOR_1D_BOX[1]],
         "control_max": [5.0],
-        "mesh": 0.25,
     },
     build=build_single_integrator_1d,
     state_names=("x",),
@@ -212,7 +170,8 @@ SINGLE_INTEGRATOR_1D = SystemPlugin(
 SINGLE_INTEGRATOR = SystemPlugin(
     name="single_integrator",
     description="planar single integrator p+ = p + dt·u",
-    options={
+    options={},
+    task_defaults={
         "dt": 0.05,
         "horizon": 200,
         "sampling_low": [-15.0, -15.0],
@@ -227,13 +186,13 @@ SINGLE_INTEGRATOR = SystemPlugin(
 DOUBLE_INTEGRATOR = SystemPlugin(
     name="double_integrator",
     description="planar point mass from urdf/point_mass.urdf via Pinocchio, explicit Euler",
-    options={
+    options={"urdf": ""},
+    task_defaults={
         "dt": 0.05,
         "horizon": 200,
         "sampling_low": [-15.0, -15.0, -6.0, -6.0],
         "sampling_high": [15.0, 15.0, 6.0, 6.0],
         "control_max": [2.0, 2.0],
-        "urdf": "",
     },
     build=build_double_integrator,
     state_names=("x", "y", "vx", "vy"),
@@ -243,7 +202,8 @@ DOUBLE_INTEGRATOR = SystemPlugin(
 DUBINS = SystemPlugin(
     name="dubins",
     description="Dubins car with acceleration state; controls heading rate and jerk",
-    options={
+    options={},
+    task_defaults={
         "dt": 0.05,
         "horizon": 500,
         "sampling_low": [-15.0, -15.0, -math.pi, -10.0, -3.0],

@@ -6,6 +6,7 @@
 # left out here.)
 system:
   name: ur5
+task:
   dt: 0.01
   horizon: 100                 # T: 1 s episodes (the reference's dt and horizon)
   integrator: semi_implicit_euler

@@ -26,7 +26,6 @@ ROBOTS_EXTRA = "pip install 'cacto[robots]'"
 PACKAGE_URDF_DIR = Path(__file__).parent / "urdf"
 MOVABLE_TYPES = ("revolute", "continuous", "prismatic")
 ANGLE_TYPES = ("revolute", "continuous")
-INTEGRATORS = ("euler", "semi_implicit_euler", "rk4")
 EXAMPLE_ROBOT_DATA = "example-robot-data"
 EXAMPLE_ROBOT_DATA_ROBOTS = "cmeel.prefix/share/example-robot-data/robots"
 
@@ -252,36 +251,3 @@ def frame_position(path: Path, joints: tuple[str, ...], frame: str) -> ca.Functi
     q = ca.SX.sym("q", len(joints))
     transform = kindyn.forward_kinematics(frame, ca.SX.eye(4), q)
     return ca.Function("frame_position", [q], [transform[0:3, 3]], ["q"], ["p"])
-
-
-def discretize(acceleration: ca.Function, dt: float, integrator: str, substeps: int) -> ca.Function:
-    """x_next = F(x, u) for x = [q, q̇]: ``substeps`` steps of dt/substeps of the named integrator.
-
-    ``euler``: q⁺ = q + h·q̇, q̇⁺ = q̇ + h·q̈; ``semi_implicit_euler``: q̇⁺ first, then q⁺ = q + h·q̇⁺;
-    ``rk4``: the classical fourth-order Runge-Kutta step of ẋ = [q̇, q̈].
-    """
-    if integrator not in INTEGRATORS:
-        raise PluginOptionError("integrator", f"must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-    n = acceleration.size1_in(0)
-    x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
-    h = dt / substeps
-
-    def derivative(state: Any) -> Any:
-        return ca.vertcat(state[n:], acceleration(state[:n], state[n:], u))
-
-    state = x
-    for _ in range(substeps):
-        q, v = state[:n], state[n:]
-        if integrator == "euler":
-            state = ca.vertcat(q + h * v, v + h * acceleration(q, v, u))
-        elif integrator == "semi_implicit_euler":
-            v_next = v + h * acceleration(q, v, u)
-            state = ca.vertcat(q + h * v_next, v_next)
-        else:
-            k1 = derivative(state)
-            k2 = derivative(state + h / 2 * k1)
-            k3 = derivative(state + h / 2 * k2)
-            k4 = derivative(state + h * k3)
-            state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    # Expanding inlines the calls: one flat SX graph that CasADi differentiates and code-generates.
-    return ca.Function("f", [x, u], [state], ["x", "u"], ["x_next"]).expand()

@@ -176,7 +176,7 @@ def test_a_to_worker_builds_exactly_one_system_and_one_cost(
     monkeypatch.setenv("CACTO_TEST_BUILD_LOG", str(log))
     plugins.clear_registry_cache()
     try:
-        loaded = load_config(REPO / "plugins" / "double_integrator.yaml", ["system.horizon=10"])
+        loaded = load_config(REPO / "plugins" / "double_integrator.yaml", ["task.horizon=10"])
         with TOPool(loaded.problem_spec, 1, progress="off") as pool:
             (result,) = pool.solve_all([OCPTask(loaded.system.sampling_low * 0 + 1.0, 10)])
     finally:
@@ -200,10 +200,13 @@ LAYERS = {
     "cacto_cli.storage": 0,
     "cacto_cli.progress": 0,
     "cacto_cli.files": 0,
+    "cacto_cli.task": 0,
+    "cacto_cli.integrators": 0,
     # 1: plugins, configuration, the optimal control problem
     "cacto_cli.hookspecs": 1,
     "cacto_cli.plugins": 1,
     "cacto_cli.building": 1,
+    "cacto_cli.composing": 1,
     "cacto_cli.config": 1,
     "cacto_cli.casadi_torch": 1,
     "cacto_cli.problem": 1,

@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 import torch
 
+from cacto_cli.building import system_from_plugin
 from cacto_cli.casadi_torch import UntranslatableFunction, translate
-from cacto_cli.contracts import Cost, System, validate_cost, validate_system
+from cacto_cli.contracts import Cost, System, validate_cost
 from cacto_cli.errors import UserInputError
 from cacto_cli.learning.networks import Actor
 from cacto_cli.learning.rollout import policy_rollout, rollout_dynamics
@@ -45,7 +46,7 @@ def build_problem(system_name: str, cost_name: str, monkeypatch: pytest.MonkeyPa
         except UserInputError as exc:  # a robot whose optional dependencies are missing
             pytest.skip(str(exc))
         cost_plugin = registry.cost(cost_name)
-    system = validate_system(system_plugin.build(system_plugin.build_input(system_plugin.defaults())))
+    system = system_from_plugin(system_plugin)
     cost = validate_cost(cost_plugin.build(system, cost_plugin.build_input(cost_plugin.defaults())), system)
     return OptimalControlProblem(system, cost)
 

@@ -49,7 +49,7 @@ def test_each_shipped_yaml_loads(path: Path) -> None:
     loaded = load_config(path)
     assert loaded.system.name == loaded.data["system"]["name"]
     assert loaded.cost.name == loaded.data["cost"]["name"]
-    assert set(loaded.data) == {"system", "cost", *SCHEMA}
+    assert set(loaded.data) == {"system", "task", "cost", *SCHEMA}
     for section, fields in SCHEMA.items():
         assert set(loaded.data[section]) == set(fields), section
     # Every key the file states is kept as written.
@@ -65,10 +65,10 @@ def test_each_shipped_yaml_loads(path: Path) -> None:
 
 def test_double_integrator_yaml_carries_reference_defaults() -> None:
     data = load_config(REPO / "plugins" / "double_integrator.yaml").data
-    assert data["system"]["dt"] == 0.05
-    assert data["system"]["horizon"] == 200
-    assert data["system"]["sampling_low"] == [-15.0, -15.0, -6.0, -6.0]
-    assert data["system"]["control_max"] == [2.0, 2.0]
+    assert data["task"]["dt"] == 0.05
+    assert data["task"]["horizon"] == 200
+    assert data["task"]["sampling_low"] == [-15.0, -15.0, -6.0, -6.0]
+    assert data["task"]["control_max"] == [2.0, 2.0]
     training = data["training"]
     assert training["e_update"] == 200
     assert training["updates_per_iteration"] == list(range(1000, 16001, 3000))
@@ -91,9 +91,9 @@ def test_double_integrator_yaml_carries_reference_defaults() -> None:
 
 def test_dubins_yaml_carries_reference_defaults() -> None:
     data = load_config(REPO / "plugins" / "dubins.yaml").data
-    assert data["system"]["horizon"] == 500
-    assert data["system"]["control_max"] == [2.0, 1.0]
-    assert data["system"]["sampling_low"][2] == pytest.approx(-math.pi)
+    assert data["task"]["horizon"] == 500
+    assert data["task"]["control_max"] == [2.0, 1.0]
+    assert data["task"]["sampling_low"][2] == pytest.approx(-math.pi)
     training = data["training"]
     assert training["e_update"] == 250
     # The paper's ramp capped at 15,000, stopped at 95,000 updates = its ninth iteration's end.
@@ -199,9 +199,11 @@ def test_apply_overrides_refuses_descending_into_a_value() -> None:
 
 def test_overrides_through_load_config() -> None:
     path = REPO / "plugins" / "double_integrator.yaml"
-    loaded = load_config(path, ["system.horizon=60", "training.k_s=0", "cost.goal=[1, 2]", "system.dt=0.1"])
+    # system.dt: the name before the task section, read as task.dt.
+    loaded = load_config(path, ["task.horizon=60", "training.k_s=0", "cost.goal=[1, 2]", "system.dt=0.1"])
     assert loaded.system.horizon == 60
     assert loaded.system.dt == 0.1
+    assert loaded.data["task"]["dt"] == 0.1 and "dt" not in loaded.data["system"]
     assert loaded.data["training"]["k_s"] == 0.0
     assert loaded.data["cost"]["goal"] == [1, 2]
     # The goal moved: the terminal cost is lowest near (1, 2) now, not near (-7, 0).
@@ -230,8 +232,33 @@ BAD_CASES = {
     "wrong-type-int": ("training:\n  batch_size: big\n", ["training.batch_size", "integer"]),
     "wrong-type-bool": ("training:\n  k_s: true\n", ["training.k_s", "number"]),
     "wrong-type-list": ("training:\n  updates_per_iteration: 5\n", ["training.updates_per_iteration"]),
-    "wrong-type-plugin": ("system:\n  dt: fast\n", ["system.dt", "number"]),
-    "wrong-type-int-plugin": ("system:\n  horizon: 1.5\n", ["system.horizon", "integer"]),
+    "wrong-type-plugin": ("system:\n  urdf: 3\n", ["system.urdf", "string"]),
+    "wrong-type-task": ("task:\n  dt: fast\n", ["task.dt", "number"]),
+    "wrong-type-int-task": ("task:\n  horizon: 1.5\n", ["task.horizon", "integer"]),
+    "task-unknown-key": ("task:\n  dtt: 0.1\n", ["task.dtt", "did you mean 'dt'"]),
+    "task-horizon-zero": ("task:\n  horizon: 0\n", ["task.horizon", "integer in 2..10000"]),
+    "task-sampling-order": (
+        "task:\n  sampling_low: [0, 0, 0, 0]\n  sampling_high: [1, -1, 1, 1]\n",
+        ["task.sampling_high[1]", "greater than sampling_low[1] = 0"],
+    ),
+    "task-sampling-length": (
+        "task:\n  sampling_low: [0, 0, 0]\n  sampling_high: [1, 1, 1]\n",
+        ["task.sampling_low", "expected 4 numbers (one per state: x, y, vx, vy), got 3"],
+    ),
+    "task-control-length": ("task:\n  control_max: [1]\n", ["task.control_max", "one per control: ax, ay"]),
+    "task-control-negative": ("task:\n  control_max: [1, -1]\n", ["task.control_max[1]", "> 0"]),
+    "task-scale-zero": ("task:\n  state_scale: [1, 1, 0, 1]\n", ["task.state_scale[2]", "> 0"]),
+    "task-integrator-unknown": ("task:\n  integrator: rk5\n", ["task.integrator", "did you mean 'rk4'"]),
+    "task-integrator-discrete": ("task:\n  integrator: rk4\n", ["task.integrator", "discrete dynamics"]),
+    "task-evaluation-rows": (
+        "task:\n  evaluation_states: [[1, 2]]\n",
+        ["task.evaluation_states", "rows of 4 numbers"],
+    ),
+    "task-region": (
+        "task:\n  regions:\n    corner: {axes: [x, q], low: [0, 0], high: [1, 1], mesh: 1}\n",
+        ["task.regions.corner.axes[1]", "'q'"],
+    ),
+    "task-key-twice": ("system:\n  dt: 0.1\ntask:\n  dt: 0.2\n", ["system.dt", "also given as task.dt"]),
     "wrong-type-section": ("to: 3\n", ["to", "mapping"]),
     "out-of-range": ("training:\n  tau: 2\n", ["training.tau", "(0, 1]"]),
     "out-of-range-int": ("executor:\n  workers: -1\n", ["executor.workers", "in 0..1024"]),
@@ -239,7 +266,7 @@ BAD_CASES = {
         "training:\n  full_horizon_fraction: 1.5\n",
         ["training.full_horizon_fraction", "[0, 1]"],
     ),
-    "out-of-range-plugin": ("system:\n  dt: -0.1\n", ["system.dt", "> 0"]),
+    "out-of-range-task": ("task:\n  dt: -0.1\n", ["task.dt", "> 0"]),
     "out-of-range-list": (
         "training:\n  updates_per_iteration: [10, -1]\n",
         ["training.updates_per_iteration"],
@@ -351,7 +378,8 @@ CLI_CASES = [
     "unknown-section",
     "wrong-type-int",
     "out-of-range",
-    "out-of-range-plugin",
+    "out-of-range-task",
+    "task-sampling-length",
     "unknown-system",
     "unknown-cost",
     "malformed-region",

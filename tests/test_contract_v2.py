@@ -16,6 +16,7 @@ from fake_plugins import write_distribution
 from typer.testing import CliRunner
 
 from cacto_cli import plugins
+from cacto_cli.building import system_from_plugin
 from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
 
@@ -27,22 +28,22 @@ QUICKSTART = REPO / "plugins" / "quickstart.yaml"
 FOUR_STATE_PLUGIN = """
 import casadi as ca
 import numpy as np
-
 from cacto_cli import hookimpl
-from cacto_cli.contracts import Cost, CostPlugin, System, SystemPlugin
+from cacto_cli.contracts import Cost, CostPlugin, Dynamics, SystemPlugin
+
+TASK = {
+    "dt": 0.1, "horizon": 10, "sampling_low": [-1.0, -1.0, -1.0, 2.0],
+    "sampling_high": [1.0, 1.0, 1.0, 4.0], "state_scale": [1.0, 1.0, 1.0, 1.0], "control_max": [1.0],
+}
 
 
 def build_cart(options):
-    dt = 0.1
     inverse = 1.0 / (options["pole_mass"] - 0.5)  # ZeroDivisionError for pole_mass = 0.5
-    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
+    x, u, dt = ca.SX.sym("x", 4), ca.SX.sym("u", 1), ca.SX.sym("dt")
     x_next = ca.vertcat(x[0] + dt * x[2], x[1] + dt * x[3], x[2] + dt * u[0], x[3] - dt * inverse * x[1])
-    f = ca.Function("f", [x, u], [x_next])
-    return System(
-        name="cart4", state_names=("p", "q", "v", "w"), control_names=("f",), dt=dt, horizon=10,
-        dynamics=f, end_effector=ca.Function("p", [x], [x[0:2]]),
-        sampling_low=np.array([-1.0, -1.0, -1.0, 2.0]), sampling_high=np.array([1.0, 1.0, 1.0, 4.0]),
-        state_scale=np.ones(4), control_max=np.ones(1),
+    return Dynamics(
+        state_names=("p", "q", "v", "w"), control_names=("f",),
+        discrete=ca.Function("f", [x, u, dt], [x_next]), end_effector=ca.Function("p", [x], [x[0:2]]),
     )
 
 
@@ -56,7 +57,8 @@ def build_speed_cost(system, options):
 
 @hookimpl
 def cacto_register_systems():
-    return [SystemPlugin("cart4", "a 4-state test system", {"pole_mass": 1.0}, build_cart)]
+    options = {"pole_mass": 1.0}
+    return [SystemPlugin("cart4", "a 4-state test system", options, build_cart, task_defaults=TASK)]
 
 
 @hookimpl
@@ -108,7 +110,7 @@ def cli():
 
 def solve_quickstart() -> object:
     return CliRunner().invoke(
-        cli(), ["solve", str(QUICKSTART), "--x0", "2,0,0,0", "--set", "system.horizon=10"]
+        cli(), ["solve", str(QUICKSTART), "--x0", "2,0,0,0", "--set", "task.horizon=10"]
     )
 
 
@@ -141,12 +143,12 @@ def test_a_plugin_that_breaks_the_contract_does_not_affect_the_builtins_and_usin
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert lines[0] == (
-        f"error: {config}: system: plugin 'bad': system 'cart4' refused: dynamics output 0 must have "
-        "shape (4, 1), got (3, 1)"
+        f"error: {config}: system: plugin 'bad': system 'cart4' refused: discrete dynamics output 0 "
+        "must have shape (4, 1), got (3, 1)"
     )
     rows = {r["name"]: r for r in json.loads(CliRunner().invoke(cli(), ["systems", "--json"]).stdout)}
     assert rows["cart4"]["status"].startswith(
-        "broken: plugin 'bad': system 'cart4' refused: dynamics output 0"
+        "broken: plugin 'bad': system 'cart4' refused: discrete dynamics output 0"
     )
 
 
@@ -368,14 +370,14 @@ EXAMPLE = REPO / "examples" / "plugin-pendulum"
 
 
 def _double_integrator_with(dynamics_of) -> object:
-    """The built-in double integrator whose dynamics ``dynamics_of(system)`` replaces."""
+    """The built-in double integrator whose discrete step f(x, u, dt) ``dynamics_of(f)`` replaces."""
     import dataclasses
 
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
     def build(options):
-        system = DOUBLE_INTEGRATOR.build(options)
-        return dataclasses.replace(system, dynamics=dynamics_of(system))
+        dynamics = DOUBLE_INTEGRATOR.build(options)
+        return dataclasses.replace(dynamics, discrete=dynamics_of(dynamics.discrete))
 
     return dataclasses.replace(DOUBLE_INTEGRATOR, build=build)
 
@@ -385,17 +387,21 @@ def test_the_contract_test_catches_a_wrong_jacobian() -> None:
 
     from cacto_cli.testing import ContractViolation, check_system
 
-    def with_wrong_jacobian(system):
+    def with_wrong_jacobian(step):
         # The right values, with a hand-written Jacobian that has 0.5 where dt = 0.05 belongs.
-        x, u, out = ca.MX.sym("x", 4), ca.MX.sym("u", 2), ca.MX.sym("out", 4)
+        x, u, dt, out = ca.MX.sym("x", 4), ca.MX.sym("u", 2), ca.MX.sym("dt"), ca.MX.sym("out", 4)
         a = np.eye(4)
         a[0, 2] = a[1, 3] = 0.5
         b = np.vstack([np.zeros((2, 2)), 0.05 * np.eye(2)])
         jac = ca.Function(
-            "jac_f", [x, u, out], [ca.DM(a), ca.DM(b)], ["x", "u", "out_o0"], ["jac_o0_x", "jac_o0_u"]
+            "jac_f",
+            [x, u, dt, out],
+            [ca.DM(a), ca.DM(b), ca.DM.zeros(4, 1)],
+            ["x", "u", "dt", "out_o0"],
+            ["jac_o0_x", "jac_o0_u", "jac_o0_dt"],
         )
         options = {"custom_jacobian": jac, "jac_penalty": 0, "never_inline": True}
-        return ca.Function("f", [x, u], [system.dynamics(x, u)], ["x", "u"], ["o0"], options)
+        return ca.Function("f", [x, u, dt], [step(x, u, dt)], ["x", "u", "dt"], ["o0"], options)
 
     plugin = _double_integrator_with(with_wrong_jacobian)
     with pytest.raises(ContractViolation) as info:
@@ -414,9 +420,9 @@ def test_the_contract_test_catches_dynamics_not_finite_inside_the_box() -> None:
 
     from cacto_cli.testing import ContractViolation, check_system
 
-    def with_sqrt(system):
-        x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
-        return ca.Function("f", [x, u], [system.dynamics(x, u) + ca.sqrt(x[0])])  # NaN for x < 0
+    def with_sqrt(step):
+        x, u, dt = ca.SX.sym("x", 4), ca.SX.sym("u", 2), ca.SX.sym("dt")
+        return ca.Function("f", [x, u, dt], [step(x, u, dt) + ca.sqrt(x[0])])  # NaN for x < 0
 
     with pytest.raises(ContractViolation, match=r"dynamics is not finite at x=\[-"):
         check_system(_double_integrator_with(with_sqrt))
@@ -431,7 +437,7 @@ def test_the_contract_test_catches_a_failing_solve() -> None:
     from cacto_cli.testing import ContractViolation, check_short_solve
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
-    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())
+    system = system_from_plugin(DOUBLE_INTEGRATOR)
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
     unbounded = Cost(
         "unbounded", ca.Function("l", [x, u], [-u[0] - ca.sumsqr(x)]), ca.Function("l_T", [x], [0])
@@ -468,7 +474,7 @@ def test_an_end_effector_of_any_dimension_is_accepted() -> None:
     from cacto_cli.evaluation.plotting import end_effector_path
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
-    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())
+    system = system_from_plugin(DOUBLE_INTEGRATOR)
     x = ca.SX.sym("x", 4)
     for rows in (1, 3):
         p = ca.Function("p", [x], [x[0:rows]])
@@ -515,7 +521,7 @@ def test_cost_sum_with_the_framework_control_limit_penalty() -> None:
     from cacto_cli.cost_terms import CostSum
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
-    system = DOUBLE_INTEGRATOR.build(DOUBLE_INTEGRATOR.defaults())  # control_max = (2, 2)
+    system = system_from_plugin(DOUBLE_INTEGRATOR)  # control_max = (2, 2)
     x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 2)
     speed = ca.Function("speed", [x, u], [ca.sumsqr(x[2:4])])
     position = ca.Function("position", [x], [ca.sumsqr(x[0:2])])
@@ -543,7 +549,7 @@ def test_terms_that_do_not_sum_to_the_cost_are_refused() -> None:
     from cacto_plugins.costs import REACH_AVOID
     from cacto_plugins.systems import DUBINS
 
-    system = DUBINS.build(DUBINS.defaults())
+    system = system_from_plugin(DUBINS)
     cost = REACH_AVOID.build(system, REACH_AVOID.build_input(REACH_AVOID.defaults()))
     assert [t.name for t in cost.terms] == [
         "goal_distance", "goal_valley", "obstacles", "control_effort", "control_limit",

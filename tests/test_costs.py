@@ -9,6 +9,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from cacto_cli.building import system_from_plugin
 from cacto_cli.contracts import Cost, System, validate_cost
 from cacto_cli.plugins import get_registry
 
@@ -29,7 +30,7 @@ REACH_AVOID_DEFAULTS = {
 
 def build_system(name: str) -> System:
     plugin = get_registry().system(name)
-    return plugin.build(plugin.build_input(plugin.defaults()))
+    return system_from_plugin(plugin)
 
 
 def build_cost(name: str, system: System, **overrides) -> Cost:

@@ -27,7 +27,7 @@ PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 QUIET = Reporter(quiet=True)
 # Double integrator, H = 20: two iterations of 4 TO episodes, checkpoints at 10 and 20 updates.
 PLANAR = [
-    "system.horizon=20",
+    "task.horizon=20",
     "training.e_update=4",
     "training.updates_per_iteration=[10, 10]",
     "training.max_updates=20",
@@ -39,7 +39,7 @@ PLANAR = [
 ]
 TOY = TINY_TOY
 CAR = [
-    "system.horizon=10",
+    "task.horizon=10",
     "training.e_update=2",
     "training.updates_per_iteration=[5]",
     "training.max_updates=5",
@@ -309,7 +309,7 @@ def test_evaluate_given_states_on_a_planar_run(runs: dict[str, Path], tmp_path: 
         (["grid-eval", "{sl}", "{plain}"], "several run directories need --compare"),
         (["grid-eval", "{sl}", "--all-checkpoints", "--checkpoint", "10"], "drop --checkpoint"),
         (["grid-eval", "{sl}", "--warm-start", "greedy"], "must be one of naive, policy, both"),
-        (["grid-eval", "{sl}", "--set", "system.horizon=5"], "--set applies to a CONFIG"),
+        (["grid-eval", "{sl}", "--set", "task.horizon=5"], "--set applies to a CONFIG"),
         (["evaluate", "{sl}", "--set", "training.k_s=0"], "fixed except where TO runs (executor.*)"),
         (["grid-eval", "{sl}", "--set", "executor.kind=slurm"], "executor.kind: must be one of local, ray"),
         (["grid-eval", "{di}", "--checkpoint", "10"], "needs a run directory"),

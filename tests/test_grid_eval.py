@@ -26,7 +26,7 @@ DI = PLUGINS / "double_integrator.yaml"
 
 @pytest.fixture(scope="module")
 def short_di():
-    return load_config(DI, ["system.horizon=30"])
+    return load_config(DI, ["task.horizon=30"])
 
 
 def test_summarize_statistics_over_solved_points() -> None:

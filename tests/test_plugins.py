@@ -404,6 +404,9 @@ def test_bad_plugin_at_the_command_line(tmp_path: Path, monkeypatch: pytest.Monk
 def pendulum(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
     """The example package on sys.path with its entry point, as `pip install` would make it."""
     monkeypatch.syspath_prepend(str(PENDULUM_EXAMPLE))
+    # An installed copy of the example (site-packages) may have been imported already: use this tree's.
+    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:
+        monkeypatch.delitem(sys.modules, name)
     install_fake_distribution(
         tmp_path,
         monkeypatch,

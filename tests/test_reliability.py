@@ -105,9 +105,9 @@ CONFIG_CASES: dict[str, tuple[str | bytes, str, list[str]]] = {
     "tab-indent": ("system:\n\tname: x\n", "show", ["invalid YAML"]),
     "duplicate-anchor-undefined-alias": ("a: *nowhere\n", "show", ["invalid YAML"]),
     "strings-sampling-low": (
-        "system: {name: double_integrator, sampling_low: [a, b, c, d]}\ncost: {name: reach_avoid}\n",
+        HEAD_DI + "task: {sampling_low: [a, b, c, d]}\n",
         "solve",
-        ["system.sampling_low[0]", "'a'"],
+        ["task.sampling_low[0]", "'a'"],
     ),
     "strings-centers": (
         "system: {name: single_integrator_1d}\ncost: {name: three_minima, centers: [a, b, c]}\n",
@@ -155,11 +155,7 @@ CONFIG_CASES: dict[str, tuple[str | bytes, str, list[str]]] = {
         "solve",
         ["system.urdf", "/nonexistent.urdf", "not found"],
     ),
-    "horizon-huge": (
-        HEAD_TOY.replace("{name: single_integrator_1d}", "{name: single_integrator_1d, horizon: 3000000}"),
-        "solve",
-        ["system.horizon", "3000000", "10000"],
-    ),
+    "horizon-huge": (HEAD_TOY + "task: {horizon: 3000000}\n", "solve", ["task.horizon", "3000000", "10000"]),
     "region-mesh-nan": (region(mesh=".nan"), "solve", ["evaluation.regions.r.mesh", "nan"]),
     "region-mesh-zero": (region(mesh="0"), "solve", ["evaluation.regions.r.mesh", "> 0"]),
     "region-mesh-tiny": (region(mesh="1e-7"), "solve", ["evaluation.regions.r.mesh", "more than 100000"]),
@@ -260,11 +256,7 @@ CONFIG_CASES.update(
             "show",
             ["system.dtt", "unknown key"],
         ),
-        "system-dt-string": (
-            HEAD_TOY.replace("{name: single_integrator_1d}", "{name: single_integrator_1d, dt: x}"),
-            "show",
-            ["system.dt", "'x'"],
-        ),
+        "task-dt-string": (HEAD_TOY + "task: {dt: x}\n", "show", ["task.dt", "'x'"]),
         "system-name-number": ("system: {name: 3}\ncost: {name: three_minima}\n", "show", ["system.name"]),
         "cost-unknown": (
             "system: {name: single_integrator_1d}\ncost: {name: reach}\n",
@@ -358,7 +350,7 @@ OPTION_CASES: dict[str, tuple[list[str], list[str]]] = {
         ["config", "show", DI, "--set", "training.updates_per_iteration=" + "[" * 200],
         ["training.updates_per_iteration"],
     ),
-    "set-horizon-huge": (["solve", TOY, "--x0", "0", "--set", "system.horizon=3000000"], ["system.horizon"]),
+    "set-horizon-huge": (["solve", TOY, "--x0", "0", "--set", "task.horizon=3000000"], ["task.horizon"]),
     "missing-config": (["config", "show", "/nonexistent/c.yaml"], ["/nonexistent/c.yaml", "not found"]),
     "config-is-dir": (["solve", "/", "--x0", "0"], ["/"]),
 }
@@ -375,7 +367,7 @@ def test_bad_option_is_one_line_naming_it(case: str) -> None:
 def test_resource_bombs_are_refused_before_a_run_directory_exists(tmp_path: Path) -> None:
     cases = {
         "buffer": (["--set", "training.buffer_size=1000000000000"], "training.buffer_size"),
-        "horizon": (["--set", "system.horizon=3000000"], "system.horizon"),
+        "horizon": (["--set", "task.horizon=3000000"], "task.horizon"),
         "seed": (["--seed", "99999999999999999999"], "--seed"),
         "workers": (["--workers", "100000"], "--workers"),
     }

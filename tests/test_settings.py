@@ -25,6 +25,7 @@ from cacto_cli.settings import (
     resolve_workers,
     to_settings,
 )
+from cacto_cli.task import task_markdown_table
 
 REPO = Path(__file__).resolve().parents[1]
 RESOLVED_V1 = REPO / "tests" / "data" / "resolved_v1"
@@ -64,7 +65,7 @@ def test_typed_sections_match_the_stored_form() -> None:
     assert loaded.data["networks"]["actor_hidden"] == [8, 4]  # ... a list when stored
     assert settings.to == TOSettings()
     assert Settings.from_dict(loaded.data) == settings
-    assert settings.system.name == "dubins" and settings.system.options["horizon"] == 500
+    assert settings.system.name == "dubins" and settings.task.horizon == 500
     with pytest.raises(dataclasses.FrozenInstanceError):
         settings.training.k_s = 1.0  # type: ignore[misc]
 
@@ -90,24 +91,44 @@ def test_workers_default_and_check() -> None:
 HASHES = json.loads((RESOLVED_V1 / "hashes.json").read_text())
 
 
+def v1_run_dir(tmp_path: Path, name: str) -> Path:
+    """A run directory whose config.yaml is the stored v1 resolution of ``name`` (task keys in system:)."""
+    folder = tmp_path / name
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "config.yaml").write_text((RESOLVED_V1 / f"{name}.yaml").read_text())
+    return folder
+
+
 @pytest.mark.parametrize("name", sorted(HASHES))
-def test_a_stored_config_resolves_to_the_hash_its_checkpoints_carry(name: str) -> None:
-    """config.yaml files written before the typed settings (tests/data/resolved_v1, by the dict-based
-    loader) resolve to the same hash, as ``cacto train --resume`` computes it."""
+def test_a_stored_config_accepts_the_hash_its_checkpoints_carry(tmp_path: Path, name: str) -> None:
+    """config.yaml files written before the typed settings and before the task section
+    (tests/data/resolved_v1) accept the hash their checkpoints carry, as ``cacto train --resume``
+    checks it, and resolve to the same configuration as their new layout."""
+    run = RunDir.open(v1_run_dir(tmp_path, name))
+    assert run.legacy_system is not None and "dt" in run.legacy_system
+    assert run.accepts_hash(HASHES[name]) and run.accepts_hash(run.config_hash)
+    assert not run.accepts_hash("0" * 64)
     stored = read_yaml(RESOLVED_V1 / f"{name}.yaml")
-    resolved = load_resolved(stored).data
-    assert run_config_hash(resolved) == HASHES[name]
+    assert run.settings.task.dt == stored["system"]["dt"]
+    assert run.settings.task.horizon == stored["system"]["horizon"]
+    assert "dt" not in run.settings.system.options
 
 
-# dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults); its stored
-# v1 resolution still resolves to its hash (the test above), which is what resuming old runs needs.
+# dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults).
 @pytest.mark.parametrize("name", ["double_integrator", "single_integrator_1d", "quickstart"])
 def test_a_shipped_config_resolves_as_before(name: str) -> None:
-    """A new run of a shipped config stores the same configuration as before the typed settings."""
+    """A new run of a shipped config (task: section now) is the run its stored v1 resolution
+    describes: the same settings, the same hash."""
     resolved = load_config(REPO / "plugins" / f"{name}.yaml").data
-    assert run_config_hash(resolved) == HASHES[name]
     stored = read_yaml(RESOLVED_V1 / f"{name}.yaml")
+    assert resolved == load_resolved(stored).data
+    assert run_config_hash(resolved) == run_config_hash(load_resolved(stored).data)
     for section in stored:
+        if section == "system":  # its task keys are under task: now
+            for key, value in stored["system"].items():
+                where = "system" if key in resolved["system"] else "task"
+                assert resolved[where][key] == value, key
+            continue
         assert {k: v for k, v in resolved[section].items() if k in stored[section]} == stored[section]
 
 
@@ -118,7 +139,20 @@ def test_a_run_dir_hash_survives_a_resumable_override(tmp_path: Path) -> None:
     changed = resolve_settings({**run.resolved, "executor": {"workers": 7}}, "x")
     run.write_config(changed)
     again = RunDir.open(run.path)
-    assert again.settings.executor.workers == 7 and again.config_hash == before == HASHES["quickstart"]
+    assert again.settings.executor.workers == 7 and again.config_hash == before
+    assert again.legacy_system is None and "task" in read_yaml(run.config_path)
+
+
+def test_a_v1_run_dir_keeps_its_layout_when_rewritten(tmp_path: Path) -> None:
+    """Resuming with another number of workers rewrites config.yaml: a run made before the task
+    section keeps its layout, so its old checkpoints stay valid."""
+    run = RunDir.open(v1_run_dir(tmp_path, "quickstart"))
+    changed = resolve_settings({**run.resolved, "executor": {"workers": 7}}, "x")
+    run.write_config(changed)
+    stored = read_yaml(run.config_path)
+    assert "task" not in stored and stored["system"]["horizon"] == 60
+    again = RunDir.open(run.path)
+    assert again.settings.executor.workers == 7 and again.accepts_hash(HASHES["quickstart"])
 
 
 # --- cacto config ------------------------------------------------------------------------------------
@@ -147,4 +181,5 @@ def test_config_show_of_a_run_and_bad_input(tmp_path: Path) -> None:
 
 def test_config_schema_prints_the_table() -> None:
     printed = CliRunner().invoke(app, ["config", "schema"])
-    assert printed.exit_code == 0 and printed.stdout.strip() == markdown_table()
+    assert printed.exit_code == 0
+    assert printed.stdout.strip() == markdown_table() + "\n\n" + task_markdown_table()

@@ -15,7 +15,7 @@ from cacto_cli.errors import UserInputError
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 DI = str(PLUGINS / "double_integrator.yaml")
-SHORT = ["--set", "system.horizon=40"]
+SHORT = ["--set", "task.horizon=40"]
 
 
 def invoke(*args: str):
@@ -78,10 +78,10 @@ def test_solve_not_converged_reports_status_and_exits_0() -> None:
 
 
 def test_solve_from_config_plain_function() -> None:
-    out = solve_from_config(DI, [5.0, 1.0, 0.0, 0.0], overrides=["system.horizon=20"])
+    out = solve_from_config(DI, [5.0, 1.0, 0.0, 0.0], overrides=["task.horizon=20"])
     assert out["success"] and np.isfinite(out["total_cost"])
     with pytest.raises(UserInputError, match="--x0"):
-        solve_from_config(DI, "1,2", overrides=["system.horizon=20"])
+        solve_from_config(DI, "1,2", overrides=["task.horizon=20"])
 
 
 def test_plot_of_a_failed_solve_with_nan_states_is_written(tmp_path: Path) -> None:

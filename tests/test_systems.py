@@ -15,8 +15,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from cacto_cli.contracts import System, validate_system
+from cacto_cli.building import system_from_plugin
+from cacto_cli.contracts import System
 from cacto_cli.plugins import get_registry
+from cacto_cli.task import TASK_KEYS
 
 REPO = Path(__file__).resolve().parents[1]
 URDF = REPO / "plugins" / "urdf" / "point_mass.urdf"
@@ -24,9 +26,11 @@ BUILTIN_SYSTEMS = ("single_integrator_1d", "single_integrator", "double_integrat
 
 
 def build(name: str, **overrides) -> System:
+    """The system as a configuration naming it resolves it: task keys go to the task section."""
     plugin = get_registry().system(name)
-    options = {**plugin.options, **overrides}
-    return validate_system(plugin.build(options))
+    task = {k: v for k, v in overrides.items() if k in TASK_KEYS}
+    options = {k: v for k, v in overrides.items() if k not in TASK_KEYS}
+    return system_from_plugin(plugin, options, task)
 
 
 def evaluate(fn: ca.Function, *args: np.ndarray) -> np.ndarray:

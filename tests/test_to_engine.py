@@ -22,14 +22,14 @@ HORIZON = 40
 
 @pytest.fixture(scope="module")
 def di() -> tuple:
-    loaded = load_config(PLUGINS / "double_integrator.yaml", [f"system.horizon={HORIZON}"])
+    loaded = load_config(PLUGINS / "double_integrator.yaml", [f"task.horizon={HORIZON}"])
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     return loaded, problem, TrajectoryOptimizer(problem, loaded.data["to"])
 
 
 @pytest.fixture(scope="module")
 def dubins() -> tuple:
-    loaded = load_config(PLUGINS / "dubins.yaml", [f"system.horizon={HORIZON}"])
+    loaded = load_config(PLUGINS / "dubins.yaml", [f"task.horizon={HORIZON}"])
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     return loaded, problem, TrajectoryOptimizer(problem, loaded.data["to"])
 
@@ -176,7 +176,7 @@ def test_runner_bad_warm_start_fails_only_that_task(di: tuple, capsys: pytest.Ca
 
 
 def test_a_killed_worker_is_replaced_and_the_phase_completes_with_the_same_results() -> None:
-    loaded = load_config("plugins/double_integrator.yaml", ["system.horizon=10"])
+    loaded = load_config("plugins/double_integrator.yaml", ["task.horizon=10"])
     tasks = [OCPTask(x_init=np.array([5.0 + i, 1.0, 0.0, 0.0]), horizon=10) for i in range(6)]
     with TOPool(loaded.problem_spec, workers=2, progress="off") as pool:
         before = pool.solve_all(tasks, value_gradients=False)

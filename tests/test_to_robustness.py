@@ -47,7 +47,7 @@ QUIET = Reporter(quiet=True)
 
 @pytest.fixture(scope="module")
 def di():
-    return load_config(PLUGINS / "double_integrator.yaml", [f"system.horizon={H}", "to.max_seconds=2"])
+    return load_config(PLUGINS / "double_integrator.yaml", [f"task.horizon={H}", "to.max_seconds=2"])
 
 
 @pytest.fixture
@@ -122,7 +122,7 @@ def test_warm_start_of_1e7_falls_back_on_a_plugin_system(
     monkeypatch.syspath_prepend(str(root))
     plugins.clear_registry_cache()
     try:
-        loaded = load_config(REPO / "examples/plugin-pendulum/pendulum.yaml", ["system.horizon=30"])
+        loaded = load_config(REPO / "examples/plugin-pendulum/pendulum.yaml", ["task.horizon=30"])
         x0 = np.array([0.5, 0.0])
         task = OCPTask(x0, 30, np.full((31, 2), 1e7), np.full((30, 1), 1e7))
         with TOPool(loaded.problem_spec, 1, progress="off") as pool:
@@ -176,7 +176,7 @@ def test_should_stop_ends_a_stuck_phase_and_kills_its_workers(di, faults) -> Non
     tasks = [OCPTask(np.array([x, 0.0, 0.0, 0.0]), H) for x in (3.0, 4.0)]
     asked = time.perf_counter()
     pool = TOPool(
-        load_config(PLUGINS / "double_integrator.yaml", [f"system.horizon={H}"]).problem_spec, 2, "off"
+        load_config(PLUGINS / "double_integrator.yaml", [f"task.horizon={H}"]).problem_spec, 2, "off"
     )
     with pool, pytest.raises(PhaseInterrupted):
         pids = pool.worker_pids
@@ -339,7 +339,7 @@ def sqrt_cost(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
 @pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
 def test_nan_cost_away_from_the_sample_point_is_named_once(sqrt_cost, capfd, solver: str) -> None:
     config = REPO / "plugins/double_integrator.yaml"
-    loaded = load_config(config, ["cost={name: sqrt_cost}", f"system.horizon={H}", f"to.solver={solver}"])
+    loaded = load_config(config, ["cost={name: sqrt_cost}", f"task.horizon={H}", f"to.solver={solver}"])
     tasks = [OCPTask(np.array([x, 0.0, 0.0, 0.0]), H) for x in (-12.0, -9.0, 2.0, 4.0)]
     with TOPool(loaded.problem_spec, 2, progress="line") as pool:
         results = pool.solve_all(tasks, value_gradients=False, label="TO nan")
@@ -355,7 +355,7 @@ def test_nan_cost_away_from_the_sample_point_is_named_once(sqrt_cost, capfd, sol
 @pytest.mark.parametrize("verbose", [False, True])
 def test_solver_warnings_are_counted_not_flooded(sqrt_cost, capfd, verbose: bool) -> None:
     config = REPO / "plugins/double_integrator.yaml"
-    loaded = load_config(config, ["cost={name: edge_cost}", f"system.horizon={H}", "to.solver=ipopt"])
+    loaded = load_config(config, ["cost={name: edge_cost}", f"task.horizon={H}", "to.solver=ipopt"])
     with TOPool(loaded.problem_spec, 1, progress="line", verbose=verbose) as pool:
         pool.solve_all([OCPTask(np.zeros(4), H)], value_gradients=False, label="TO edge")
     err = capfd.readouterr().err

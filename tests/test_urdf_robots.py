@@ -15,9 +15,11 @@ pytest.importorskip("adam.casadi", reason="needs the robots extra: pip install '
 
 from cacto_cli import plugins
 from cacto_cli.app import app
+from cacto_cli.building import system_from_plugin
 from cacto_cli.config import load_config
-from cacto_cli.contracts import PluginOptionError, validate_system
-from cacto_cli.errors import UserInputError
+from cacto_cli.contracts import PluginOptionError, System
+from cacto_cli.errors import ConfigError, UserInputError
+from cacto_cli.task import TASK_KEYS
 from cacto_plugins import robots
 from cacto_plugins import urdf_dynamics as ud
 
@@ -38,6 +40,12 @@ def ur5_urdf() -> Path:
 
 def options(plugin, **changes) -> dict:
     return {**plugin.options, **changes}
+
+
+def build(plugin, **changes) -> System:
+    """The system as a configuration naming it resolves it (task keys go to the task section)."""
+    task = {k: v for k, v in changes.items() if k in TASK_KEYS}
+    return system_from_plugin(plugin, {k: v for k, v in changes.items() if k not in TASK_KEYS}, task)
 
 
 def pinocchio_model(path: Path, joints: list[str], gravity: np.ndarray) -> pin.Model:
@@ -102,7 +110,7 @@ def test_gravity_option_reaches_the_dynamics() -> None:
 
 
 def test_end_effector_is_the_tip_of_the_three_links() -> None:
-    system = robots.MANIPULATOR_3DOF.build(dict(robots.MANIPULATOR_3DOF.options))
+    system = build(robots.MANIPULATOR_3DOF)
     rng = np.random.default_rng(3)
     model = pin.buildModelFromUrdf(str(ARM_URDF))
     data = model.createData()
@@ -145,7 +153,7 @@ def central_difference(f: ca.Function, x: np.ndarray, u: np.ndarray, step: float
     ],
 )
 def test_step_jacobians_match_central_differences(plugin, integrator, substeps) -> None:
-    system = plugin.build(options(plugin, integrator=integrator, substeps=substeps, damping=[0.2]))
+    system = build(plugin, integrator=integrator, substeps=substeps, damping=[0.2])
     x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
     f = system.dynamics(x, u)
     jacobians = ca.Function("J", [x, u], [ca.jacobian(f, x), ca.jacobian(f, u)])
@@ -184,7 +192,7 @@ def test_rk4_is_fourth_order_against_a_fine_euler_reference() -> None:
     assert np.max(np.abs(reference - (2 * fine[1] - fine[0]))) < 1e-8
 
     def error(integrator: str, substeps: int) -> float:
-        system = plugin.build(options(plugin, dt=dt, integrator=integrator, substeps=substeps))
+        system = build(plugin, dt=dt, integrator=integrator, substeps=substeps)
         return float(np.max(np.abs(np.asarray(system.dynamics(x0, u0)).ravel() - reference)))
 
     rk4, rk4_halves = error("rk4", 1), error("rk4", 2)
@@ -200,8 +208,8 @@ def test_semi_implicit_euler_updates_the_velocity_first() -> None:
     )
     x0, u0, dt = np.array([0.2, 0.5, -0.4, 0.3, -0.2, 0.1]), np.array([10.0, -5.0, 3.0]), 0.05
     a = np.asarray(acceleration(x0[:3], x0[3:], u0)).ravel()
-    semi = plugin.build(options(plugin, integrator="semi_implicit_euler"))
-    euler = plugin.build(options(plugin, integrator="euler"))
+    semi = build(plugin, integrator="semi_implicit_euler")
+    euler = build(plugin, integrator="euler")
     v_next = x0[3:] + dt * a
     assert np.allclose(
         np.asarray(semi.dynamics(x0, u0)).ravel(), np.r_[x0[:3] + dt * v_next, v_next], atol=1e-12
@@ -216,7 +224,7 @@ def test_semi_implicit_euler_updates_the_velocity_first() -> None:
 
 
 def test_robot_systems_pass_the_contract_and_name_their_states() -> None:
-    system = validate_system(robots.MANIPULATOR_3DOF.build(dict(robots.MANIPULATOR_3DOF.options)))
+    system = build(robots.MANIPULATOR_3DOF)
     assert system.state_names == ("q_shoulder", "q_elbow", "q_wrist", "v_shoulder", "v_elbow", "v_wrist")
     assert system.control_names == ("tau_shoulder", "tau_elbow", "tau_wrist")
     assert system.angle_states == ("q_shoulder", "q_elbow", "q_wrist")
@@ -225,13 +233,13 @@ def test_robot_systems_pass_the_contract_and_name_their_states() -> None:
     assert system.evaluation_states.shape == (9, 6)
     region = system.regions["joints"]
     assert region.initial_states(system.state_names).shape == (144, 6)
-    generic = robots.URDF.build(dict(robots.URDF.options))
+    generic = build(robots.URDF)
     assert generic.n == 6 and np.allclose(np.asarray(generic.end_effector(np.zeros(6))).ravel(), [23.0, 0.0])
 
 
 @needs_ur5
 def test_ur5_system_takes_its_limits_from_the_urdf() -> None:
-    system = validate_system(robots.UR5.build(dict(robots.UR5.options)))
+    system = build(robots.UR5)
     assert system.n == 12 and system.m == 6 and system.dt == 0.01
     assert system.control_max.tolist() == [150.0, 150.0, 150.0, 28.0, 28.0, 28.0]
     assert system.control_names[0] == "tau_shoulder_pan_joint"
@@ -249,13 +257,8 @@ def test_ur5_system_takes_its_limits_from_the_urdf() -> None:
         ),
         ({"joints": ["tip"]}, "joints", "joint 'tip' is fixed"),
         ({"end_effector": "tool0"}, "end_effector", "unknown frame 'tool0' in manipulator_3dof.urdf"),
-        ({"torque_max": [1.0, 2.0]}, "torque_max", "must have 3 entries (or one for all), got 2"),
-        ({"torque_max": [-1.0]}, "torque_max", "must be positive"),
         ({"damping": [-0.1]}, "damping", "must be >= 0"),
-        ({"integrator": "rk45"}, "integrator", "must be one of euler, semi_implicit_euler, rk4"),
-        ({"substeps": 0}, "substeps", "must be an integer >= 1"),
         ({"gravity": [0.0, -9.81]}, "gravity", "must have 3 entries"),
-        ({"sampling_low": [0.0] * 5}, "sampling_low", "must have 6 entries"),
         (
             {"evaluation_positions": [[0.0, 1.0]]},
             "evaluation_positions[0]",
@@ -268,6 +271,41 @@ def test_option_errors_name_the_option(changes, key, needle) -> None:
         robots.MANIPULATOR_3DOF.build(options(robots.MANIPULATOR_3DOF, **changes))
     assert info.value.key == key
     assert needle in info.value.message
+
+
+@pytest.mark.parametrize(
+    ("changes", "key", "needle"),
+    [
+        (
+            {"control_max": [1.0, 2.0]},
+            "task.control_max",
+            "expected 3 numbers (one per control: tau_shoulder",
+        ),
+        ({"control_max": [-1.0, 1.0, 1.0]}, "task.control_max[0]", "must be > 0"),
+        ({"integrator": "rk45"}, "task.integrator", "must be one of euler, semi_implicit_euler, rk4"),
+        ({"substeps": 0}, "task.substeps", "must be an integer >= 1"),
+        ({"sampling_low": [0.0] * 5}, "task.sampling_low", "expected 6 numbers (one per state: q_shoulder"),
+    ],
+)
+def test_task_errors_name_the_task_key(changes, key, needle) -> None:
+    with pytest.raises(ConfigError) as info:
+        build(robots.MANIPULATOR_3DOF, **changes)
+    assert info.value.key == key
+    assert needle in info.value.message
+
+
+def test_a_config_with_the_robot_options_before_the_task_section_loads(tmp_path: Path) -> None:
+    """torque_max, integrator, sampling_low … were the robots' options: read as task keys."""
+    config = tmp_path / "old.yaml"
+    config.write_text(
+        "system:\n  name: manipulator_3dof\n  dt: 0.02\n  integrator: rk4\n  torque_max: [90, 80, 70]\n"
+        "  sampling_low: []\n  sampling_high: []\ncost:\n  name: reach_avoid\n"
+    )
+    loaded = load_config(config)
+    assert loaded.data["task"]["control_max"] == [90, 80, 70] and loaded.data["task"]["integrator"] == "rk4"
+    assert loaded.system.control_max.tolist() == [90.0, 80.0, 70.0] and loaded.system.dt == 0.02
+    assert loaded.system.sampling_high.tolist() == pytest.approx([math.pi] * 3 + [math.pi / 4] * 3)
+    assert set(loaded.data["system"]) == {"name", *robots.MANIPULATOR_3DOF.options}
 
 
 def test_a_bad_option_on_the_command_line_is_one_line_and_exit_2() -> None:
@@ -289,7 +327,7 @@ def test_reach_avoid_prices_the_end_effector() -> None:
     from cacto_plugins.systems import SINGLE_INTEGRATOR
 
     arm = load_config(PLUGINS / "manipulator_3dof.yaml")
-    planar_system = SINGLE_INTEGRATOR.build(dict(SINGLE_INTEGRATOR.options))
+    planar_system = build(SINGLE_INTEGRATOR)
     cost_options = {k: v for k, v in arm.data["cost"].items() if k != "name"}
     planar = REACH_AVOID.build(planar_system, cost_options)
     rng = np.random.default_rng(5)

@@ -37,7 +37,7 @@ CASES = {
 
 @pytest.fixture(scope="module", params=sorted(CASES))
 def setup(request: pytest.FixtureRequest) -> tuple:
-    loaded = load_config(PLUGINS / f"{request.param}.yaml", [f"system.horizon={HORIZON}"])
+    loaded = load_config(PLUGINS / f"{request.param}.yaml", [f"task.horizon={HORIZON}"])
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     optimizer = TrajectoryOptimizer(problem, {**loaded.data["to"], **TIGHT})
     return request.param, problem, optimizer

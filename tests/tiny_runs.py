@@ -12,7 +12,7 @@ SMALL_NETS = [
 ]
 # single_integrator_1d, H = 20: iterations of 15 and 25 updates (40 in all), checkpoints every 10.
 TINY_TOY = [
-    "system.horizon=20",
+    "task.horizon=20",
     "training.e_update=6",
     "training.updates_per_iteration=[15, 25]",
     "training.max_updates=40",

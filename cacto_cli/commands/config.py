@@ -14,6 +14,7 @@ from cacto_cli.config import apply_overrides, read_yaml, resolve_settings
 from cacto_cli.errors import UserInputError
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import SCHEMA, Settings, markdown_table
+from cacto_cli.task import TASK_HELP, task_markdown_table
 
 config_app = typer.Typer(
     help="Show the resolved settings of a configuration or run, or the schema of the settings.",
@@ -45,6 +46,9 @@ def settings_rows(settings: Settings) -> list[dict[str, Any]]:
                 else f"an option of {section} {settings_name(settings, section)!r}"
             )
             rows.append({"key": f"{section}.{key}", "value": value, "help": help_text})
+    for key, value in resolved["task"].items():
+        suggested = "" if value is not None else " (null: what the system suggests)"
+        rows.append({"key": f"task.{key}", "value": value, "help": TASK_HELP[key] + suggested})
     for section, specs in SCHEMA.items():
         for key, spec in specs.items():
             rows.append({"key": spec.key, "value": resolved[section][key], "help": spec.help})
@@ -77,5 +81,8 @@ def show_command(
 
 @config_app.command("schema")
 def schema_command() -> None:
-    """Print the configuration table of the framework's sections (Markdown, as in the README)."""
+    """Print the configuration tables of the framework's sections and of the task (Markdown, as in
+    the README)."""
     typer.echo(markdown_table())
+    typer.echo()
+    typer.echo(task_markdown_table())

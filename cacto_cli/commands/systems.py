@@ -42,11 +42,12 @@ def _dimensions(entry: Registered, system: Any) -> str:
     parts = []
     if plugin.state_names and plugin.control_names:  # type: ignore[union-attr]
         parts.append(f"n={len(plugin.state_names)} m={len(plugin.control_names)}")  # type: ignore[union-attr]
-    options = plugin.defaults()
-    if isinstance(options.get("dt"), (int, float)):
-        parts.append(f"dt={options['dt']:g}")
-    if isinstance(options.get("horizon"), int):
-        parts.append(f"T={options['horizon']}")
+    # The task it suggests (a first-contract system: its own options of those names).
+    suggested = {**plugin.defaults(), **getattr(plugin, "task_defaults", {})}
+    if isinstance(suggested.get("dt"), (int, float)):
+        parts.append(f"dt={suggested['dt']:g}")
+    if isinstance(suggested.get("horizon"), int):
+        parts.append(f"T={suggested['horizon']}")
     return " ".join(parts) or "-"
 
 
@@ -136,6 +137,7 @@ def describe_plugin(name: str, registry: Registry | None = None) -> dict[str, An
             angle_states=list(system.angle_states),
             task_defaults={
                 "dt": system.dt,
+                **{k: v for k, v in plugin.task_defaults.items() if k in ("integrator", "substeps")},
                 "horizon": system.horizon,
                 "sampling_low": _plain(system.sampling_low),
                 "sampling_high": _plain(system.sampling_high),

@@ -63,7 +63,13 @@ def cache_key(
         ),
         "mesh": float(spec.mesh if grid.mesh is None else grid.mesh),
         "fix": {k: float(grid.fix[k]) for k in sorted(grid.fix)},
-        "system": _plain(settings.system.to_dict()),
+        # A run made before the task section is keyed as it was then (its system section held the
+        # task), so that its cached results stay valid.
+        **(
+            {"system": _plain(loaded.legacy_system)}
+            if loaded.legacy_system is not None
+            else {"system": _plain(settings.system.to_dict()), "task": _plain(settings.task.to_dict())}
+        ),
         "cost": _plain(settings.cost.to_dict()),
         "to": to,
         "actor": actor_digest,

@@ -360,7 +360,7 @@ class Trainer:
         if path is None:
             raise UserInputError(f"{self.run.path}: no checkpoint to resume from (checkpoints/ is empty)")
         checkpoint = load_checkpoint(path)
-        if checkpoint.config_hash != self.config_hash:
+        if not self.run.accepts_hash(checkpoint.config_hash):
             raise UserInputError(f"{path}: written for a different configuration than {self.run.config_path}")
         self.actor.load_state_dict(checkpoint.actor.state_dict())
         self.critic.load_state_dict(checkpoint.critic.state_dict())

@@ -148,7 +148,7 @@ class _Worker:
     def __init__(self, spec: ProblemSpec, source: str = "<resolved config>") -> None:
         # Only the two plugins of the problem are built (the parent has checked every plugin).
         plugins = plugin_index()
-        system = build_system(spec.system, plugins, source)
+        system = build_system(spec.system, plugins, source, spec.task, notices=False)
         cost = build_cost(spec.cost, system, plugins, source)
         self.problem = OptimalControlProblem(system, cost)
         to = spec.to

@@ -5,12 +5,14 @@
 #   cacto systems                      # lists pendulum and tip_target
 system:
   name: pendulum
-  dt: 0.05
-  horizon: 100                 # 5 s episodes
   mass: 1.0
   length: 1.0
   gravity: 9.81
   damping: 0.1
+task:
+  dt: 0.05
+  horizon: 100                 # 5 s episodes
+  integrator: semi_implicit_euler
   sampling_low: [-3.141592653589793, -6.0]
   sampling_high: [3.141592653589793, 6.0]
   control_max: [5.0]          # N·m, below m·g·l = 9.81 N·m

@@ -7,7 +7,9 @@ cacto finds this module through the entry point in ``pyproject.toml``::
 
 and calls the two hooks below. Each returns plugin descriptions: a name, the options as a schema
 (a dataclass: type, default, rule and help of each; cacto checks a configuration against it and
-``build`` receives an instance) and a ``build`` function. ``tests/test_contract.py`` runs cacto's
+``build`` receives an instance) and a ``build`` function. The system's build gives its dynamics only;
+the task (time step, horizon, integrator, sampling box, torque limit …) is cacto's ``task:``
+section, with the defaults the plugin suggests in ``task_defaults``. ``tests/test_contract.py`` runs cacto's
 contract test (``cacto_cli.testing``) on both.
 """
 
@@ -21,15 +23,7 @@ import casadi as ca
 import numpy as np
 
 import cacto_cli
-from cacto_cli.contracts import (
-    Cost,
-    CostPlugin,
-    PluginOptionError,
-    Region,
-    System,
-    SystemPlugin,
-    check_sampling_box,
-)
+from cacto_cli.contracts import Cost, CostPlugin, Dynamics, Region, System, SystemPlugin
 from cacto_cli.plugin_options import as_options, option
 from cacto_cli.settings import NON_NEGATIVE, POSITIVE, Rule
 
@@ -42,39 +36,40 @@ AT_LEAST_TWO = Rule(">= 2", lambda v: v >= 2, "≥ 2")
 class PendulumOptions:
     """The ``system:`` options of ``pendulum``: cacto checks each against its type and rule."""
 
-    dt: float = option(0.05, "time step (s)", POSITIVE)
-    horizon: int = option(100, "steps T of an episode", AT_LEAST_TWO)
     mass: float = option(1.0, "pole mass m (kg)", POSITIVE)
     length: float = option(1.0, "pole length l (m)", POSITIVE)
     gravity: float = option(9.81, "gravity g (m/s²)")
     damping: float = option(0.1, "viscous damping b at the pivot", NON_NEGATIVE)
-    sampling_low: tuple[float, float] = option((-math.pi, -6.0), "lower corner of the box of initial (θ, ω)")
-    sampling_high: tuple[float, float] = option((math.pi, 6.0), "upper corner of the box of initial (θ, ω)")
-    control_max: tuple[float] = option((5.0,), "torque limit (N·m)")
 
 
-def build_pendulum(options: PendulumOptions) -> System:
-    """Damped pendulum, θ = 0 hanging down, torque at the pivot; semi-implicit Euler.
+# What the pendulum suggests for the task: cacto owns these keys (``task:`` in a configuration),
+# so a user changes the time step, the horizon, the integrator or the torque limit there.
+PENDULUM_TASK = {
+    "dt": 0.05,
+    "horizon": 100,
+    "integrator": "semi_implicit_euler",
+    "sampling_low": [-math.pi, -6.0],
+    "sampling_high": [math.pi, 6.0],
+    "control_max": [5.0],
+}
 
-    θ̈ = (τ − b·ω − m·g·l·sin θ) / (m·l²);  ω⁺ = ω + dt·θ̈;  θ⁺ = θ + dt·ω⁺.
+
+def build_pendulum(options: PendulumOptions) -> Dynamics:
+    """Damped pendulum, θ = 0 hanging down, torque at the pivot, as continuous dynamics.
+
+    θ̈ = (τ − b·ω − m·g·l·sin θ) / (m·l²); the state [θ, ω] is second order (θ̇ = ω), so the task's
+    ``semi_implicit_euler`` steps ω⁺ = ω + dt·θ̈, then θ⁺ = θ + dt·ω⁺.
     """
     options = as_options(PendulumOptions, options)  # also when called with a dict
-    dt, mass, length = options.dt, options.mass, options.length
-    gravity, damping, horizon = options.gravity, options.damping, options.horizon
-    low, high = np.asarray(options.sampling_low), np.asarray(options.sampling_high)
-    control_max = np.asarray(options.control_max)
-    check_sampling_box(low, high)  # the framework's rule, named by option
-    if control_max[0] <= 0:
-        raise PluginOptionError("control_max", "must be positive")
+    mass, length = options.mass, options.length
+    gravity, damping = options.gravity, options.damping
 
     x = ca.SX.sym("x", 2)
     u = ca.SX.sym("u", 1)
     theta, omega = x[0], x[1]
     inertia = mass * length**2
     acceleration = (u[0] - damping * omega - mass * gravity * length * ca.sin(theta)) / inertia
-    omega_next = omega + dt * acceleration
-    theta_next = theta + dt * omega_next
-    dynamics = ca.Function("f", [x, u], [ca.vertcat(theta_next, omega_next)], ["x", "u"], ["x_next"])
+    continuous = ca.Function("f", [x, u], [ca.vertcat(omega, acceleration)], ["x", "u"], ["x_dot"])
     # End-effector: the pole tip in the vertical plane (hanging down is (0, -l)).
     tip = ca.vertcat(length * ca.sin(theta), -length * ca.cos(theta))
     end_effector = ca.Function("p", [x], [tip], ["x"], ["p"])
@@ -83,18 +78,12 @@ def build_pendulum(options: PendulumOptions) -> System:
     # the pole to be pumped up in several swings (naive TO tends to stop in a local minimum).
     regions = {"hard": Region("hard", ("theta", "omega"), (-3.0, -2.0), (3.0, 2.0), 0.5)}
     evaluation = np.array([[0.0, 0.0], [0.3, 0.0], [-0.3, 0.0], [math.pi / 2, 0.0], [0.0, 3.0]])
-    return System(
-        name="pendulum",
+    return Dynamics(
         state_names=("theta", "omega"),
         control_names=("tau",),
-        dt=dt,
-        horizon=horizon,
-        dynamics=dynamics,
+        continuous=continuous,
+        second_order=True,
         end_effector=end_effector,
-        sampling_low=low,
-        sampling_high=high,
-        state_scale=np.maximum(np.abs(low), np.abs(high)),
-        control_max=control_max,
         regions=regions,
         evaluation_states=evaluation,
         angle_states=("theta",),  # the networks see (sin θ, cos θ): V and π are 2π-periodic in θ
@@ -103,11 +92,12 @@ def build_pendulum(options: PendulumOptions) -> System:
 
 PENDULUM = SystemPlugin(
     name="pendulum",
-    description="damped pendulum (theta, omega), pivot torque, semi-implicit Euler",
+    description="damped pendulum (theta, omega), pivot torque, continuous dynamics",
     options=PendulumOptions,
     build=build_pendulum,
     state_names=("theta", "omega"),
     control_names=("tau",),
+    task_defaults=PENDULUM_TASK,
 )
 
 

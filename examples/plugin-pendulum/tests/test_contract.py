@@ -25,7 +25,8 @@ class TestHeavyPendulumContract(PluginContractTest):
 
     system_plugin = PENDULUM
     cost_plugin = TIP_TARGET
-    system_options: ClassVar[dict[str, object]] = {"mass": 3.0, "damping": 0.0, "control_max": [20.0]}
+    system_options: ClassVar[dict[str, object]] = {"mass": 3.0, "damping": 0.0}
+    task: ClassVar[dict[str, object]] = {"control_max": [20.0], "integrator": "rk4", "substeps": 2}
     cost_options: ClassVar[dict[str, object]] = {"goal": [0.0, -1.0]}
 
 
