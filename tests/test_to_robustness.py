@@ -111,6 +111,8 @@ def test_warm_start_of_1e7_falls_back_on_a_plugin_system(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.syspath_prepend(str(REPO / "examples" / "plugin-pendulum"))
+    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:  # an installed copy
+        monkeypatch.delitem(sys.modules, name)
     root = write_distribution(
         tmp_path,
         None,
