@@ -155,14 +155,14 @@ def test_an_old_config_and_its_new_twin_are_one_run(tmp_path: Path, capsys) -> N
 
 
 def test_a_study_treats_an_old_run_and_its_new_config_as_one(tmp_path: Path) -> None:
-    """plan_run compares the stored configuration of a run made before with the new layout."""
-    from cacto_cli.study.runs import first_difference
-
+    """plan_run compares the configuration hash of a run made before (resumable keys left out)
+    with that of the new layout's configuration."""
     run = RunDir.open(copy_run(tmp_path))
     wanted = load_config(PLUGINS / "single_integrator_1d.yaml", ["task.horizon=30", *V1_RUN_SETTINGS])
     wanted_data = {**wanted.data, "training": {**wanted.data["training"], "seed": 3}}
-    assert first_difference(run.resolved, wanted_data) is None
     assert run.config_hash == run_config_hash(wanted_data)
+    for section in ("system", "task", "cost", "to", "training", "networks", "evaluation"):
+        assert run.resolved[section] == wanted_data[section], section
 
 
 def copy_run(tmp_path: Path) -> Path:
