@@ -33,7 +33,7 @@ from cacto_cli.plugin_options import OptionError
 from cacto_cli.plugins import one_line
 from cacto_cli.progress import log_line
 from cacto_cli.settings import PluginSettings
-from cacto_cli.task import MAX_HORIZON, TaskSettings, resolve_task
+from cacto_cli.task import MAX_HORIZON, TaskSettings, resolve_task, split_legacy_keys
 
 # The systems a first-contract notice was printed for in this process (once each).
 _NOTIFIED: set[str] = set()
@@ -82,6 +82,23 @@ def exc_text(exc: BaseException) -> str:
     """An exception as ``Type: message`` on one line, at most 200 characters."""
     text = " ".join(f"{type(exc).__name__}: {exc}".split())
     return text if len(text) <= 200 else text[:197] + "..."
+
+
+def spec_system_and_task(
+    system: PluginSettings, task: TaskSettings | None, plugins: PluginLookup, source: str
+) -> tuple[PluginSettings, TaskSettings]:
+    """The system settings and task of a ProblemSpec. A spec without a task comes from a process of
+    the code before the task section (a study that started then spawns workers of this code): its
+    task keys are still system options, read as the configuration loader reads them."""
+    if task is not None:
+        return system, task
+    plugin = plugins.system(system.name)
+    options, raw_task, _ = split_legacy_keys(
+        system.options, {}, plugin.defaults(), plugin.legacy_task_options, source
+    )
+    options.pop("name", None)
+    resolved = TaskSettings.from_dict(resolve_task(raw_task, plugin.task_defaults, source))
+    return PluginSettings(system.name, options), resolved
 
 
 def build_system(

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from cacto_cli.building import build_cost, build_system
+from cacto_cli.building import build_cost, build_system, spec_system_and_task
 from cacto_cli.errors import CactoError, InternalFailure, UserInputError, WarmStartError
 from cacto_cli.plugins import plugin_index
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
@@ -148,7 +148,8 @@ class _Worker:
     def __init__(self, spec: ProblemSpec, source: str = "<resolved config>") -> None:
         # Only the two plugins of the problem are built (the parent has checked every plugin).
         plugins = plugin_index()
-        system = build_system(spec.system, plugins, source, spec.task, notices=False)
+        choice, task = spec_system_and_task(spec.system, getattr(spec, "task", None), plugins, source)
+        system = build_system(choice, plugins, source, task, notices=False)
         cost = build_cost(spec.cost, system, plugins, source)
         self.problem = OptimalControlProblem(system, cost)
         to = spec.to
