@@ -7,9 +7,7 @@ configuration is checked value by value and named by its key.
 
 from __future__ import annotations
 
-import difflib
 import math
-from collections.abc import Iterable
 from typing import Any
 
 import casadi as ca
@@ -28,15 +26,9 @@ from cacto_cli.contracts import (
     validate_region,
     validate_system,
 )
-from cacto_cli.errors import ConfigError, brief
+from cacto_cli.errors import ConfigError, brief, suggest
 from cacto_cli.integrators import discretize, fix_time_step
 from cacto_cli.task import TaskSettings, resolve_task
-
-
-def suggest(name: str, candidates: Iterable[str]) -> str:
-    """A ' (did you mean ...?)' suffix naming the closest candidate, or ''."""
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def default_task(plugin: SystemPlugin, source: str = "") -> TaskSettings:

@@ -10,7 +10,9 @@ layer reports it under the option the value came from (``--region``, ``--mesh``,
 
 from __future__ import annotations
 
+import difflib
 import reprlib
+from collections.abc import Iterable
 from typing import Any
 
 # The longest value an error message shows: an alias-expanded YAML list must not become a
@@ -22,6 +24,12 @@ def brief(value: Any, limit: int = BRIEF_LIMIT) -> str:
     """A bounded ``repr`` of ``value``: long lists, mappings and strings shown in part (``...``)."""
     text = _BRIEF.repr(value)
     return text if len(text) <= limit else f"{text[: limit - 3]}..."
+
+
+def suggest(name: str, candidates: Iterable[str]) -> str:
+    """A ' (did you mean ...?)' suffix naming the closest candidate, or ''."""
+    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 _BRIEF = reprlib.Repr()

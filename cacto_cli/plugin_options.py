@@ -34,7 +34,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from cacto_cli.errors import brief
+from cacto_cli.errors import brief, suggest
 from cacto_cli.settings import Rule
 
 __all__ = [
@@ -218,13 +218,6 @@ def convert(annotation: Any, value: Any, key: str, rule: Rule | None = None) -> 
     return converted
 
 
-def _suggest(name: str, candidates: list[str]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, candidates, n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def typed_item(schema: type, value: Any, key: str) -> Any:
     """A nested item (a mapping) as an instance of ``schema``; every key checked."""
     if not isinstance(value, Mapping):
@@ -237,7 +230,7 @@ def _instance(schema: type, value: Mapping[str, Any], prefix: str) -> Any:
     names = [f.name for f in _fields(schema)]
     for name in value:
         if name not in names:
-            raise OptionError(f"{prefix}{name}", f"unknown key{_suggest(str(name), names)}")
+            raise OptionError(f"{prefix}{name}", f"unknown key{suggest(str(name), names)}")
     kwargs = {}
     for f in _fields(schema):
         if f.name in value:

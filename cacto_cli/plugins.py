@@ -16,11 +16,10 @@ point out while the built-ins stay; ``0``, ``false``, ``no``, ``off`` or unset l
 
 from __future__ import annotations
 
-import difflib
 import importlib
 import importlib.metadata
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -38,7 +37,7 @@ from cacto_cli.contracts import (
     System,
     SystemPlugin,
 )
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import UserInputError, suggest
 
 __all__ = [
     "BrokenModule",
@@ -227,12 +226,6 @@ def one_line(text: str) -> str:
 def plugin_index() -> Registry:
     """What a TO worker looks its two plugins up in: the process-wide registry (nothing built)."""
     return get_registry()
-
-
-def suggest(name: str, candidates: Iterable[str]) -> str:
-    """A ' (did you mean ...?)' suffix naming the closest candidate, or ''."""
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _distribution_of(module_name: str) -> tuple[str, str]:

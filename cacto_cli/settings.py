@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from cacto_cli.errors import ConfigError, InvalidArgument, brief
+from cacto_cli.errors import ConfigError, InvalidArgument, brief, suggest
 from cacto_cli.task import TaskSettings
 
 # --------------------------------------------------------------------------------------------------
@@ -361,7 +361,7 @@ class FieldSpec:
             expected = "a string or true or false" if self.takes_booleans else _TYPE_NAMES[self.kind]
             raise ConfigError(source, key, f"expected {expected}, got {brief(value)}")
         if self.choices and value not in self.choices:
-            hint = _suggest(str(value), self.choices)
+            hint = suggest(str(value), self.choices)
             raise ConfigError(
                 source, key, f"must be one of {', '.join(self.choices)}, got {brief(value)}{hint}"
             )
@@ -388,13 +388,6 @@ def _type_ok(value: Any, kind: str) -> bool:
         return isinstance(value, (int, float)) and math.isfinite(value)
     expected = {"int": int, "bool": bool, "str": str, "choice": str, "int_list": list, "mapping": dict}[kind]
     return isinstance(value, expected)
-
-
-def _suggest(name: str, candidates: tuple[str, ...]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
@@ -466,7 +459,7 @@ def resolve_section(section: str, raw: Mapping[str, Any], source: str) -> dict[s
     specs = _SCHEMA[section]
     for key in raw:
         if key not in specs:
-            raise ConfigError(source, f"{section}.{key}", f"unknown key{_suggest(str(key), tuple(specs))}")
+            raise ConfigError(source, f"{section}.{key}", f"unknown key{suggest(str(key), tuple(specs))}")
     return {
         name: spec.check(raw[name] if name in raw else copy.deepcopy(spec.default), source)
         for name, spec in specs.items()

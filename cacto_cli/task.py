@@ -20,7 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from cacto_cli.errors import ConfigError, brief
+from cacto_cli.errors import ConfigError, brief, suggest
 from cacto_cli.integrators import INTEGRATORS
 
 # The longest horizon (time steps): a TO problem of more stages needs gigabytes per solver.
@@ -99,13 +99,6 @@ class TaskSettings:
         return self == TaskSettings()
 
 
-def _suggest(name: str, candidates: tuple[str, ...]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(name, list(candidates), n=1, cutoff=0.5)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
 def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(source, key, f"expected a finite number, got {brief(value)}")
@@ -138,7 +131,7 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
         return value
     if key == "integrator":
         if value is not None and value not in INTEGRATORS:
-            hint = _suggest(str(value), INTEGRATORS)
+            hint = suggest(str(value), INTEGRATORS)
             raise ConfigError(
                 source, name, f"must be one of {', '.join(INTEGRATORS)} or null, got {brief(value)}{hint}"
             )
@@ -169,7 +162,7 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
         if not isinstance(value, dict):
             raise ConfigError(source, name, f"expected a mapping of named regions, got {brief(value)}")
         return copy.deepcopy(value)
-    raise ConfigError(source, name, f"unknown key{_suggest(key, TASK_KEYS)}")
+    raise ConfigError(source, name, f"unknown key{suggest(key, TASK_KEYS)}")
 
 
 def resolve_task(
@@ -179,7 +172,7 @@ def resolve_task(
     checked (``file: task.KEY: message``), every key present (``None`` where nothing is given)."""
     for key in raw:
         if key not in TASK_KEYS:
-            raise ConfigError(source, f"{prefix}.{key}", f"unknown key{_suggest(str(key), TASK_KEYS)}")
+            raise ConfigError(source, f"{prefix}.{key}", f"unknown key{suggest(str(key), TASK_KEYS)}")
     out = {}
     for key in TASK_KEYS:
         value = raw[key] if key in raw else copy.deepcopy(defaults.get(key))
