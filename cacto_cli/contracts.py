@@ -242,12 +242,33 @@ class CostTerm:
 
 
 @dataclass(frozen=True)
+class Ellipse:
+    """An axis-aligned ellipse in the plane of the end effector's first two components (an
+    obstacle's outline): full widths along x and y."""
+
+    center: tuple[float, float]
+    width: float
+    height: float
+
+
+@dataclass(frozen=True)
+class Marker:
+    """A point in the plane of the end effector's first two components: the goal (drawn as a star)
+    or another point, drawn with its label."""
+
+    position: tuple[float, float]
+    label: str = "goal"
+
+
+@dataclass(frozen=True)
 class Cost:
     """Running cost l(x, u) and terminal cost l_T(x) as CasADi functions of the system's state.
 
     ``terms``, when given, is the cost as a sum of named weighted terms (see
     :class:`cacto_cli.cost_terms.CostSum`): ``running`` = Σ weight·term.running and ``terminal`` =
-    Σ weight·term.terminal, which the contract checks.
+    Σ weight·term.terminal, which the contract checks. ``geometry``: what figures draw of the cost
+    (its obstacles and goal), as plain shapes the framework draws; ``draw(ax)`` is an optional
+    matplotlib drawing of anything else.
     """
 
     name: str
@@ -256,6 +277,7 @@ class Cost:
     draw: Callable[[Any], None] | None = None
     landscape: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None
     terms: tuple[CostTerm, ...] = ()
+    geometry: tuple[Ellipse | Marker, ...] = ()
 
 
 class _PluginOptions:
@@ -477,7 +499,36 @@ def validate_cost(cost: Any, system: System) -> Cost:
             )
     if cost.terms:
         validate_cost_terms(cost, system, x, u)
+    validate_geometry(cost.geometry)
     return cost
+
+
+def validate_geometry(geometry: Any) -> None:
+    """Each shape is an Ellipse (finite centre, positive widths) or a Marker (finite position)."""
+    if not isinstance(geometry, tuple):
+        raise PluginContractError(
+            f"geometry must be a tuple of Ellipse and Marker, got {type(geometry).__name__}"
+        )
+    for i, shape in enumerate(geometry):
+        if isinstance(shape, Ellipse):
+            numbers, point = (*shape.center, shape.width, shape.height), shape.center
+            sizes_ok = _finite_number(shape.width) and _finite_number(shape.height)
+            if not sizes_ok or shape.width <= 0 or shape.height <= 0:
+                raise PluginContractError(
+                    f"geometry[{i}]: an Ellipse needs positive finite widths, got {shape}"
+                )
+        elif isinstance(shape, Marker):
+            numbers, point = shape.position, shape.position
+        else:
+            raise PluginContractError(
+                f"geometry[{i}] must be an Ellipse or a Marker, got {type(shape).__name__}"
+            )
+        if len(point) != 2 or not all(_finite_number(v) for v in numbers):
+            raise PluginContractError(f"geometry[{i}] needs a finite (x, y) point, got {shape}")
+
+
+def _finite_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def validate_cost_terms(cost: Cost, system: System, x: np.ndarray, u: np.ndarray) -> None:

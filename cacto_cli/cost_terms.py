@@ -3,7 +3,7 @@
     total = CostSum(system)
     total.add("goal", goal_distance, weight=10.0, terminal=goal_distance_T)
     total.add_control_limit_penalty()      # the framework's Σ_j (u_j / u_max,j)^10
-    cost = total.build("tip_target", draw=draw)
+    cost = total.build("tip_target", geometry=(Marker(goal),))
 
 Each term is a CasADi function of (x, u) for the running cost and/or of x for the terminal cost;
 the built :class:`~cacto_cli.contracts.Cost` has running = Σ weight·running term and terminal =
@@ -24,7 +24,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cacto_cli.contracts import Cost, CostTerm, PluginContractError, System
+from cacto_cli.contracts import Cost, CostTerm, Ellipse, Marker, PluginContractError, System
 
 CONTROL_LIMIT_POWER = 10
 
@@ -75,6 +75,7 @@ class CostSum:
         name: str,
         draw: Callable[[Any], None] | None = None,
         landscape: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        geometry: tuple[Ellipse | Marker, ...] = (),
     ) -> Cost:
         """The cost Σ weight·term as CasADi functions, with the terms attached."""
         x, u = ca.SX.sym("x", self.system.n), ca.SX.sym("u", self.system.m)
@@ -92,4 +93,5 @@ class CostSum:
             draw=draw,
             landscape=landscape,
             terms=self.terms,
+            geometry=geometry,
         )

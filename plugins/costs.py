@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import hookimpl
-from cacto_cli.contracts import Cost, CostPlugin, CostTerm, PluginOptionError, System
+from cacto_cli.contracts import Cost, CostPlugin, CostTerm, Ellipse, Marker, PluginOptionError, System
 from cacto_cli.cost_terms import control_limit_penalty
 from cacto_cli.plugin_options import as_options, option
 from cacto_cli.settings import POSITIVE
@@ -164,20 +164,14 @@ def build_reach_avoid(system: System, options: ReachAvoidOptions) -> Cost:
         values = flat(np.ravel(px_grid)[None, :], np.ravel(py_grid)[None, :])
         return np.asarray(values).reshape(shape)
 
-    def draw(ax: Any) -> None:
-        from matplotlib.patches import Ellipse
-
-        for cx, cy, a, b in obstacles:
-            ax.add_patch(Ellipse((cx, cy), a, b, fill=False, edgecolor="black", linewidth=1.2))
-        ax.plot([gx], [gy], marker="*", color="gold", markersize=14, markeredgecolor="black")
-
+    geometry = (*(Ellipse((cx, cy), a, b) for cx, cy, a, b in obstacles), Marker((gx, gy)))
     return Cost(
         "reach_avoid",
         running,
         terminal,
-        draw=draw,
         landscape=landscape,
         terms=reach_avoid_terms(system, options),
+        geometry=geometry,
     )
 
 

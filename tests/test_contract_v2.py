@@ -7,6 +7,7 @@ Third-party plugins are written as throw-away distributions on ``sys.path`` (``f
 from __future__ import annotations
 
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from typer.testing import CliRunner
 from cacto_cli import plugins
 from cacto_cli.building import system_from_plugin
 from cacto_cli.config import load_config
+from cacto_cli.contracts import Ellipse, Marker
 from cacto_cli.errors import UserInputError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -571,3 +573,46 @@ def test_builtin_cost_terms_sum_to_the_cost_over_the_box() -> None:
         terminal = sum(t.weight * float(t.terminal(x)) for t in cost.terms if t.terminal is not None)
         assert running == pytest.approx(float(cost.running(x, u)), rel=1e-12, abs=1e-12)
         assert terminal == pytest.approx(float(cost.terminal(x)), rel=1e-12, abs=1e-12)
+
+
+# --- a cost's geometry: plain shapes the framework draws ------------------------------------------
+
+
+def test_reach_avoid_geometry_is_its_obstacles_and_goal_and_the_figures_draw_it() -> None:
+    from cacto_cli.evaluation.plotting import draw_cost, pyplot
+
+    loaded = load_config(REPO / "plugins" / "double_integrator.yaml")
+    obstacles = loaded.data["cost"]["obstacles"]
+    expected = tuple(Ellipse(tuple(o["center"]), o["a"], o["b"]) for o in obstacles)
+    assert loaded.cost.geometry == (*expected, Marker((-7.0, 0.0)))
+    plt = pyplot()
+    fig, ax = plt.subplots()
+    try:
+        draw_cost(ax, loaded.cost)
+        patches = [(p.center, p.width, p.height) for p in ax.patches]
+        assert patches == [(tuple(o["center"]), o["a"], o["b"]) for o in obstacles]
+        (star,) = ax.lines
+        assert (
+            star.get_marker() == "*" and list(star.get_xdata()) == [-7.0] and list(star.get_ydata()) == [0.0]
+        )
+    finally:
+        plt.close(fig)
+
+
+@pytest.mark.parametrize(
+    ("shape", "needle"),
+    [
+        (Ellipse((0.0, 0.0), 0.0, 1.0), "geometry[0]: an Ellipse needs positive finite widths"),
+        (Ellipse((0.0, float("nan")), 1.0, 1.0), "geometry[0] needs a finite (x, y) point"),
+        (Marker((1.0, 2.0, 3.0)), "geometry[0] needs a finite (x, y) point"),  # type: ignore[arg-type]
+        ("circle", "geometry[0] must be an Ellipse or a Marker, got str"),
+    ],
+)
+def test_bad_geometry_is_refused_naming_the_shape(shape: object, needle: str) -> None:
+    import dataclasses
+
+    from cacto_cli.contracts import PluginContractError, validate_cost
+
+    loaded = load_config(QUICKSTART)
+    with pytest.raises(PluginContractError, match=re.escape(needle)):
+        validate_cost(dataclasses.replace(loaded.cost, geometry=(shape,)), loaded.system)

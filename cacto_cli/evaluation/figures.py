@@ -3,7 +3,8 @@ solutions from them, the per-point difference policy − naive, learning curves,
 comparison (the paper's Fig. 5) and the 1-D toy problem's V, V_x and policy plots. Files only.
 
 The cost plugin provides the background (``cost.landscape``) and the obstacles and goal
-(``cost.draw``) when it can; :mod:`cacto_cli.evaluation.plotting` has the shared pieces.
+(``cost.geometry``, and ``cost.draw`` for anything else) when it can;
+:mod:`cacto_cli.evaluation.plotting` has the shared pieces.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from cacto_cli.evaluation.plotting import (
+    draw_cost,
     draw_landscape,
     end_effector_path,
     finish_heat_map,
@@ -61,8 +63,7 @@ def plot_trajectory(
         )
         xlim, ylim = view_box(positions, base)
         draw_landscape(ax, cost, xlim, ylim)
-        if cost.draw is not None:
-            cost.draw(ax)
+        draw_cost(ax, cost)
         ax.plot(positions[:, 0], positions[:, 1], "-", color="tab:blue", linewidth=1.6, label="trajectory")
         ax.plot(positions[0, 0], positions[0, 1], "o", color="tab:green", label="start")
         ax.plot(positions[-1, 0], positions[-1, 1], "s", color="tab:red", label="end")
@@ -182,8 +183,7 @@ def plot_rollouts(
         lo, hi = np.minimum(lo, stacked.min(axis=0)) - 1.0, np.maximum(hi, stacked.max(axis=0)) + 1.0
         xlim, ylim = (float(lo[0]), float(hi[0])), (float(lo[1]), float(hi[1]))
         draw_landscape(ax, cost, xlim, ylim)
-        if cost.draw is not None:
-            cost.draw(ax)
+        draw_cost(ax, cost)
         for k, ((start, rollout, optimized, c_roll, c_opt), other) in enumerate(
             zip(paths, others, strict=True)
         ):

@@ -83,10 +83,37 @@ def heat_map(fig: Any, ax: Any, values: np.ndarray, grid: GridResult, label: str
     return extent
 
 
+def draw_cost(ax: Any, cost: Cost) -> None:
+    """The cost's geometry (ellipses as outlines, the goal as a star, other markers labelled) and
+    its own ``draw``, if any, on a matplotlib axis of the end effector's plane."""
+    from matplotlib.patches import Ellipse as EllipsePatch
+
+    from cacto_cli.contracts import Ellipse
+
+    for shape in cost.geometry:
+        if isinstance(shape, Ellipse):
+            patch = EllipsePatch(shape.center, shape.width, shape.height, fill=False, edgecolor="black")
+            patch.set_linewidth(1.2)
+            ax.add_patch(patch)
+        elif shape.label == "goal":
+            ax.plot(
+                *([v] for v in shape.position),
+                marker="*",
+                color="gold",
+                markersize=14,
+                markeredgecolor="black",
+            )
+        else:
+            ax.plot(*([v] for v in shape.position), marker="o", color="black", markersize=5)
+            ax.annotate(shape.label, shape.position, textcoords="offset points", xytext=(4, 4))
+    if cost.draw is not None:
+        cost.draw(ax)
+
+
 def finish_heat_map(ax: Any, extent: tuple, grid: GridResult) -> None:
     """Obstacles (over the x, y plane), limits a metre beyond the grid, equal aspect, axis labels."""
-    if tuple(grid.axes) == ("x", "y") and grid.cost is not None and grid.cost.draw is not None:
-        grid.cost.draw(ax)
+    if tuple(grid.axes) == ("x", "y") and grid.cost is not None:
+        draw_cost(ax, grid.cost)
     ax.set_xlim(extent[0] - 1, extent[1] + 1)
     ax.set_ylim(extent[2] - 1, extent[3] + 1)
     ax.set_aspect("equal")

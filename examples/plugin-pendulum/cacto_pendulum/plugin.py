@@ -17,13 +17,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import casadi as ca
 import numpy as np
 
 import cacto_cli
-from cacto_cli.contracts import Cost, CostPlugin, Dynamics, Region, System, SystemPlugin
+from cacto_cli.contracts import Cost, CostPlugin, Dynamics, Marker, Region, System, SystemPlugin
 from cacto_cli.plugin_options import as_options, option
 from cacto_cli.settings import NON_NEGATIVE, POSITIVE, Rule
 
@@ -134,10 +133,8 @@ def build_tip_target(system: System, options: TipTargetOptions) -> Cost:
     running = ca.Function("l", [x, u], [scale * (w_p * distance2 + effort)], ["x", "u"], ["l"])
     terminal = ca.Function("l_T", [x], [scale * w_t * distance2], ["x"], ["l_T"])
 
-    def draw(ax: Any) -> None:
-        ax.plot([goal[0]], [goal[1]], marker="*", color="gold", markersize=14, markeredgecolor="black")
-
-    return Cost("tip_target", running, terminal, draw=draw)
+    # What figures draw of the cost: the target, as a star.
+    return Cost("tip_target", running, terminal, geometry=(Marker((float(goal[0]), float(goal[1]))),))
 
 
 TIP_TARGET = CostPlugin(
