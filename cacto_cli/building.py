@@ -202,7 +202,8 @@ def _first_contract_system(
             source,
             f"task.{given[0]}",
             f"system {name!r} follows plugin contract v1 and sets its own time step, horizon and "
-            "limits (its system: options); the task: section applies to contract-v2 systems",
+            "limits (its system: options); the task: section applies to contract-v2 systems (give "
+            f"these under system:, or install a version of {owner} made for contract v2)",
         )
     try:
         system = validate_system(built)
