@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,8 @@ import numpy as np
 
 from cacto_cli import hookimpl
 from cacto_cli.contracts import Dynamics, PluginContractError, PluginOptionError, Region, SystemPlugin
+from cacto_cli.plugin_options import option
+from cacto_cli.settings import POSITIVE
 from cacto_plugins.robots import ROBOT_SYSTEMS
 
 URDF_DIR = Path(__file__).parent / "urdf"
@@ -46,12 +49,19 @@ def _step(x: ca.SX, u: ca.SX, dt: ca.SX, x_next: ca.SX) -> ca.Function:
     return ca.Function("f", [x, u, dt], [x_next], ["x", "u", "dt"], ["x_next"])
 
 
-def build_single_integrator_1d(options: Mapping[str, Any]) -> Dynamics:
+@dataclass(frozen=True)
+class SingleIntegrator1DOptions:
+    """The options of ``single_integrator_1d``."""
+
+    mesh: float = option(0.25, "grid spacing of its `line` region (grid-eval --region line)", POSITIVE)
+
+
+def build_single_integrator_1d(options: SingleIntegrator1DOptions) -> Dynamics:
     """x_{t+1} = x_t + dt·u on a line; the paper's toy problem."""
     x, u, dt = ca.SX.sym("x", 1), ca.SX.sym("u", 1), ca.SX.sym("dt")
     end_effector = ca.Function("p", [x], [ca.vertcat(x[0], 0)], ["x"], ["p"])
     lo, hi = SINGLE_INTEGRATOR_1D_BOX
-    regions = {"line": Region("line", ("x",), (lo,), (hi,), float(options["mesh"]))}
+    regions = {"line": Region("line", ("x",), (lo,), (hi,), float(options.mesh))}
     return Dynamics(
         state_names=("x",),
         control_names=("u",),
@@ -109,9 +119,20 @@ def point_mass_acceleration_model(urdf: Path) -> tuple[np.ndarray, np.ndarray]:
     return mass_matrix, bias
 
 
-def build_double_integrator(options: Mapping[str, Any]) -> Dynamics:
+@dataclass(frozen=True)
+class DoubleIntegratorOptions:
+    """The options of ``double_integrator``."""
+
+    urdf: str = option(
+        "",
+        "URDF of a planar point mass (two prismatic joints, x and y); empty: the shipped "
+        "urdf/point_mass.urdf",
+    )
+
+
+def build_double_integrator(options: DoubleIntegratorOptions) -> Dynamics:
     """Planar point mass from the URDF, explicit Euler: q+ = q + dt·v, v+ = v + dt·a."""
-    urdf = Path(options["urdf"]) if options["urdf"] else URDF_DIR / "point_mass.urdf"
+    urdf = Path(options.urdf) if options.urdf else URDF_DIR / "point_mass.urdf"
     mass_matrix, bias = point_mass_acceleration_model(urdf)
     x, u, dt = ca.SX.sym("x", 4), ca.SX.sym("u", 2), ca.SX.sym("dt")
     q, v = x[0:2], x[2:4]
@@ -154,7 +175,7 @@ def build_dubins(options: Mapping[str, Any]) -> Dynamics:
 SINGLE_INTEGRATOR_1D = SystemPlugin(
     name="single_integrator_1d",
     description="1-D single integrator x+ = x + dt·u (the paper's toy problem)",
-    options={"mesh": 0.25},
+    options=SingleIntegrator1DOptions,
     task_defaults={
         "dt": 0.05,
         "horizon": 100,
@@ -186,7 +207,7 @@ SINGLE_INTEGRATOR = SystemPlugin(
 DOUBLE_INTEGRATOR = SystemPlugin(
     name="double_integrator",
     description="planar point mass from urdf/point_mass.urdf via Pinocchio, explicit Euler",
-    options={"urdf": ""},
+    options=DoubleIntegratorOptions,
     task_defaults={
         "dt": 0.05,
         "horizon": 200,
