@@ -101,6 +101,7 @@ def compose_system(name: str, dynamics: Dynamics, task: TaskSettings, source: st
                     f"system {name!r} gives discrete dynamics x_next = f(x, u, dt): leave integrator "
                     "and substeps unset",
                 )
+        assert dynamics.discrete is not None  # a Dynamics gives continuous or discrete (checked when built)
         step = fix_time_step(dynamics.discrete, dt)
     states, controls = tuple(dynamics.state_names), tuple(dynamics.control_names)
     low = _sized(source, "task.sampling_low", task.sampling_low, dynamics.sampling_low, states, "state", name)

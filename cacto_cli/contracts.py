@@ -511,7 +511,8 @@ def validate_geometry(geometry: Any) -> None:
         )
     for i, shape in enumerate(geometry):
         if isinstance(shape, Ellipse):
-            numbers, point = (*shape.center, shape.width, shape.height), shape.center
+            numbers: tuple[float, ...] = (*shape.center, shape.width, shape.height)
+            point: tuple[float, ...] = shape.center
             sizes_ok = _finite_number(shape.width) and _finite_number(shape.height)
             if not sizes_ok or shape.width <= 0 or shape.height <= 0:
                 raise PluginContractError(

@@ -12,6 +12,7 @@ from rich.table import Table
 
 from cacto_cli import plugin_options
 from cacto_cli.commands._app import app, run_command, table_console
+from cacto_cli.contracts import SystemPlugin
 from cacto_cli.errors import UserInputError
 from cacto_cli.plugins import Registered, Registry, get_registry, suggest
 
@@ -130,6 +131,7 @@ def describe_plugin(name: str, registry: Registry | None = None) -> dict[str, An
         "options": _options(plugin),
     }
     if kind == "system":
+        assert isinstance(plugin, SystemPlugin)
         system = registry.check_system(name)
         out.update(
             state_names=list(system.state_names),
