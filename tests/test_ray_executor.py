@@ -168,7 +168,9 @@ def test_a_lost_actor_and_a_lost_node_leave_the_results_unchanged(
             assert r.success == e.success and r.total_cost == e.total_cost
             assert np.array_equal(r.states, e.states) and np.array_equal(r.value_gradient, e.value_gradient)
 
-    with RayPool(spec, 0, progress="line") as pool:
+    # One problem per call: the phase must still be running when Ray notices the lost node (with calls
+    # of several problems the survivors can finish the 16 before the loss is detected).
+    with RayPool(spec, 0, chunk=1, progress="line") as pool:
         assert pool.workers == 2  # 0: one actor per CPU of the cluster
         killed: list[int] = []
 
@@ -192,11 +194,14 @@ def test_a_lost_actor_and_a_lost_node_leave_the_results_unchanged(
                 removed.append(True)
             return False
 
-        same(pool.solve_all(tasks, label="phase 2", should_stop=lose_a_node))
-        assert pool.last_phase.worker_deaths >= 1
-        assert "phase 2: 16 problems, 16 solved, 0 failed" in capfd.readouterr().err
-    cluster.add_node(num_cpus=1)  # type: ignore[attr-defined]
-    cluster.wait_for_nodes()  # type: ignore[attr-defined]
+        try:
+            same(pool.solve_all(tasks, label="phase 2", should_stop=lose_a_node))
+            assert pool.last_phase.worker_deaths >= 1
+            assert "phase 2: 16 problems, 16 solved, 0 failed" in capfd.readouterr().err
+        finally:  # the other tests need the two-node cluster back, whatever happened here
+            if removed:
+                cluster.add_node(num_cpus=1)  # type: ignore[attr-defined]
+                cluster.wait_for_nodes()  # type: ignore[attr-defined]
     assert ray.cluster_resources().get("CPU") == 2
 
 
