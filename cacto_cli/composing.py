@@ -28,7 +28,7 @@ from cacto_cli.contracts import (
 )
 from cacto_cli.errors import ConfigError, brief, suggest
 from cacto_cli.integrators import discretize, fix_time_step
-from cacto_cli.task import TaskSettings, resolve_task
+from cacto_cli.task import TaskSettings, check_sampling_box, resolve_task
 
 
 def default_task(plugin: SystemPlugin, source: str = "") -> TaskSettings:
@@ -108,13 +108,7 @@ def compose_system(name: str, dynamics: Dynamics, task: TaskSettings, source: st
     high = _sized(
         source, "task.sampling_high", task.sampling_high, dynamics.sampling_high, states, "state", name
     )
-    for i, (lo, hi) in enumerate(zip(low, high, strict=True)):
-        if lo >= hi:
-            raise ConfigError(
-                source,
-                f"task.sampling_high[{i}]",
-                f"must be greater than sampling_low[{i}] = {lo:g}, got {hi:g}",
-            )
+    check_sampling_box(source, "task", low, high)  # the box may come from the dynamics' suggestion
     if task.state_scale is None:
         scale = np.maximum(np.abs(low), np.abs(high))  # the box's half-widths (time: T·dt)
     else:

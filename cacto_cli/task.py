@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -179,14 +179,19 @@ def resolve_task(
         out[key] = _check_value(source, prefix, key, value)
     low, high = out["sampling_low"], out["sampling_high"]
     if low is not None and high is not None and len(low) == len(high):
-        for i, (lo, hi) in enumerate(zip(low, high, strict=True)):
-            if lo >= hi:
-                raise ConfigError(
-                    source,
-                    f"{prefix}.sampling_high[{i}]",
-                    f"must be greater than sampling_low[{i}] = {lo:g}, got {hi:g}",
-                )
+        check_sampling_box(source, prefix, low, high)
     return out
+
+
+def check_sampling_box(source: str, prefix: str, low: Iterable[float], high: Iterable[float]) -> None:
+    """A :class:`ConfigError` ``PREFIX.sampling_high[i]`` where the box is empty along state i."""
+    for i, (lo, hi) in enumerate(zip(low, high, strict=True)):
+        if lo >= hi:
+            raise ConfigError(
+                source,
+                f"{prefix}.sampling_high[{i}]",
+                f"must be greater than sampling_low[{i}] = {lo:g}, got {hi:g}",
+            )
 
 
 def split_legacy_keys(
