@@ -26,7 +26,7 @@ from cacto_cli.config import (
 )
 from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
 from cacto_cli.files import DirectoryLock, check_writable, remove_stale_temporaries
-from cacto_cli.settings import RESUMABLE_KEYS, Settings
+from cacto_cli.settings import HASHED_WHEN_CHANGED_KEYS, RESUMABLE_KEYS, SCHEMA, Settings
 
 if TYPE_CHECKING:
     from cacto_cli.learning.checkpoint import Checkpoint, PolicyCheckpoint
@@ -45,12 +45,17 @@ LOCK_FILE = "cacto.lock"
 def run_config_hash(resolved: dict[str, Any]) -> str:
     """Hash of a resolved configuration without the keys a resume may change (what a checkpoint
     must match). It changes with any other key or value of the stored mapping, its types included:
-    a new non-resumable key (even with a default), a renamed one, or an int stored as a float."""
+    a new non-resumable key (even with a default), a renamed one, or an int stored as a float; the
+    keys of ``HASHED_WHEN_CHANGED_KEYS`` count only when they differ from their defaults."""
     from cacto_cli.storage import config_hash
 
     trimmed = copy.deepcopy(resolved)
     for section, key in RESUMABLE_KEYS:
         trimmed.get(section, {}).pop(key, None)
+    for section, key in HASHED_WHEN_CHANGED_KEYS:
+        options = trimmed.get(section, {})
+        if key in options and options[key] == SCHEMA[section][key].default:
+            del options[key]
     return config_hash(trimmed)
 
 

@@ -48,6 +48,7 @@ NON_NEGATIVE = Rule(">= 0", lambda v: v >= 0, "≥ 0")
 UNIT_INTERVAL = Rule("in (0, 1]", lambda v: 0 < v <= 1, "(0, 1]")
 FRACTION = Rule("in [0, 1]", lambda v: 0 <= v <= 1, "[0, 1]")
 AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
+CANDIDATES = Rule("in 2..1024", lambda v: 2 <= v <= 1024, "2 … 1024")
 PRINT_LEVEL = Rule("in 0..12", lambda v: 0 <= v <= 12, "0..12")
 # Bounds that keep a typo from starting thousands of processes or overflowing a seed.
 MAX_WORKERS = 1024
@@ -109,6 +110,21 @@ class TrainingSettings:
         "share of each TO phase's episodes started at t = 0; the others, and all of them in the "
         "reference, start at a uniform step in 1 … T−1; see docs/results.md",
         FRACTION,
+    )
+    biased_sampling: float = setting(
+        0.0,
+        "share of each TO phase's initial states (after the first phase) chosen by a score among "
+        "`biased_candidates` uniform candidates each; 0: all uniform; see "
+        "[Biased initial states](#biased-initial-states)",
+        FRACTION,
+    )
+    biased_candidates: int = setting(
+        4, "biased sampling: uniform candidates scored for each biased initial state", CANDIDATES
+    )
+    biased_score: Literal["disagreement", "value_gradient"] = setting(
+        "disagreement",
+        "biased sampling: `disagreement` of the critic's V(x, t0) with the cost of the actor's "
+        "rollout from there, or `value_gradient`, the critic's slope ‖s ⊙ ∇ₓV‖",
     )
     updates_per_iteration: tuple[int, ...] = setting(
         [1000, 4000, 7000, 10000, 13000, 16000],
@@ -241,6 +257,15 @@ RESUMABLE_KEYS = (
     ("to", "solver_cache_mb"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
+)
+
+# Keys added after run directories were made with the code before them: left out of the
+# configuration hash while at their defaults (which reproduce the earlier code exactly), so those
+# runs, whose config.yaml lacks them, keep their hash; any other value is hashed as usual.
+HASHED_WHEN_CHANGED_KEYS = (
+    ("training", "biased_sampling"),
+    ("training", "biased_candidates"),
+    ("training", "biased_score"),
 )
 
 

@@ -28,22 +28,20 @@ def rollout_dynamics(problem: OptimalControlProblem) -> TorchFunction | None:
     return problem.torch_function("dynamics")
 
 
-def policy_rollout(
+def rollout_batch(
     actor: Actor,
     problem: OptimalControlProblem,
     x_init: np.ndarray,
     t0_steps: np.ndarray,
-    horizons: np.ndarray,
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Roll the actor out from each x_init (B, n) at time t0_steps·dt for its own horizon.
+    steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Roll the actor out from each x_init (B, n) at time t0_steps·dt for ``steps`` steps.
 
-    Returns one (states (H+1, n), controls (H, m)) pair per episode, in input order.
+    Returns states (steps + 1, B, n) and controls (steps, B, m), time-major.
     """
     x_init = np.asarray(x_init, dtype=float)
     count = x_init.shape[0]
     t0_steps = np.broadcast_to(np.asarray(t0_steps, dtype=int), (count,))
-    horizons = np.broadcast_to(np.asarray(horizons, dtype=int), (count,))
-    steps = int(horizons.max())
     dt = problem.system.dt
     device = next(actor.parameters()).device
     states = np.empty((steps + 1, count, problem.n))
@@ -64,4 +62,38 @@ def policy_rollout(
                 (x_next,) = dynamics(torch.from_numpy(states[k]), torch.from_numpy(controls[k]))
                 states[k + 1] = x_next.reshape(count, -1).numpy()
     actor.train(was_training)
+    return states, controls
+
+
+def policy_rollout(
+    actor: Actor,
+    problem: OptimalControlProblem,
+    x_init: np.ndarray,
+    t0_steps: np.ndarray,
+    horizons: np.ndarray,
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Roll the actor out from each x_init (B, n) at time t0_steps·dt for its own horizon.
+
+    Returns one (states (H+1, n), controls (H, m)) pair per episode, in input order.
+    """
+    count = np.asarray(x_init).shape[0]
+    horizons = np.broadcast_to(np.asarray(horizons, dtype=int), (count,))
+    states, controls = rollout_batch(actor, problem, x_init, t0_steps, int(horizons.max()))
     return [(states[: h + 1, i].copy(), controls[:h, i].copy()) for i, h in enumerate(horizons)]
+
+
+def rollout_costs(
+    problem: OptimalControlProblem, states: np.ndarray, controls: np.ndarray, horizons: np.ndarray
+) -> np.ndarray:
+    """Σ_{k<H} l(x_k, u_k) + l_T(x_H) of each episode of a time-major batch (:func:`rollout_batch`),
+    episode i cut at its horizon H_i; NaN where a value is not finite (a diverged rollout)."""
+    count = states.shape[1]
+    horizons = np.broadcast_to(np.asarray(horizons, dtype=int), (count,))
+    totals = np.zeros(count)
+    with np.errstate(all="ignore"):
+        for k in range(int(horizons.max())):
+            running = problem.running_costs(states[k], controls[k])
+            totals += np.where(k < horizons, running, 0.0)
+        totals += problem.terminal_costs(states[horizons, np.arange(count)])
+    totals[~np.isfinite(totals)] = np.nan
+    return totals

@@ -24,6 +24,12 @@ import torch
 
 from cacto_cli.errors import InternalFailure, UserInputError
 from cacto_cli.files import crash_point, fsync_dir
+from cacto_cli.learning.biased_sampling import (
+    BiasedDraw,
+    disagreement_scores,
+    draw_biased_states,
+    value_gradient_scores,
+)
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
 from cacto_cli.learning.metrics import MetricsLog
@@ -401,6 +407,25 @@ class Trainer:
             t0_steps[self.rng.random(count) < fraction] = 0
         return x_init, t0_steps
 
+    def bias_initial_states(self, x_init: np.ndarray, t0_steps: np.ndarray) -> BiasedDraw:
+        """The phase's states with the share ``biased_sampling`` chosen by score (its module's
+        docstring); drawn after :meth:`sample_problems`, so nothing else moves."""
+        system = self.loaded.system
+        if self.settings.biased_score == "disagreement":
+            score = disagreement_scores(self.actor, self.critic, self.problem, system.horizon)
+        else:
+            score = value_gradient_scores(self.critic, self.problem)
+        return draw_biased_states(
+            self.rng,
+            x_init,
+            t0_steps,
+            np.asarray(system.sampling_low, dtype=float),
+            np.asarray(system.sampling_high, dtype=float),
+            self.settings.biased_sampling,
+            self.settings.biased_candidates,
+            score,
+        )
+
     def run_to_phase(self, pool: Executor) -> dict[str, Any]:
         """TO phase: warm starts, solves (failed warm starts solved again from the naive one), value
         gradients, buffer records. A stop request ends the phase at once and leaves the run as it was
@@ -410,12 +435,19 @@ class Trainer:
         rng_before = copy.deepcopy(self.rng.bit_generator.state)
         x_init, t0_steps = self.sample_problems()
         horizons = system.horizon - t0_steps
+        label = f"TO phase {self.counters.iteration + 1}"
+        biased: dict[str, Any] = {}
         warm: Sequence[tuple[np.ndarray | None, np.ndarray | None]]
         if self.counters.iteration == 0:
             warm = [(None, None)] * len(x_init)
         else:
+            if self.settings.biased_sampling > 0:  # no draw at 0: the runs made before the setting
+                draw = self.bias_initial_states(x_init, t0_steps)
+                x_init = draw.x_init
+                biased = draw.metrics()
+                self.reporter.line(draw.line(label))
             warm = policy_rollout(self.actor, self.problem, x_init, t0_steps, horizons)
-        rollout_time = time.perf_counter() - started
+        rollout_time = time.perf_counter() - started - float(biased.get("seconds_biased_sampling", 0.0))
         tasks = [
             OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, t0_step=int(t0))
             for x, h, t0, (ws, wc) in zip(x_init, horizons, t0_steps, warm, strict=True)
@@ -425,7 +457,7 @@ class Trainer:
             results = pool.solve_all(
                 tasks,
                 value_gradients=True,
-                label=f"TO phase {self.counters.iteration + 1}",
+                label=label,
                 fallback=self.to_settings.fallback == "naive",
                 should_stop=lambda: self.stop_signal is not None,
             )
@@ -475,6 +507,7 @@ class Trainer:
             "seconds_rollout": rollout_time,
             "seconds_to": solve_time,
             "seconds_value_gradient_workers": vx_time,
+            **biased,
         }
 
     def run_updates(self, count: int) -> float:

@@ -1,0 +1,32 @@
+# Levers for the policy as a TO warm start on the double integrator (issue 16, outcome 4), three
+# seeds each, shipped schedule:
+#   cacto study examples/studies/di_warm_start_levers.yaml
+# summary.md gives per variant the final median policy mean on the Hard Region and the points
+# worse than the naive warm start; keep a lever only where its three seeds show it.
+description: >-
+  Double integrator, Hard Region, shipped schedule: the defaults against biased initial-state
+  sampling, a bounded actor, larger batches and prioritized replay.
+base: ../../plugins/double_integrator.yaml
+out: runs/studies/di_warm_start_levers
+seeds: [0, 1, 2]
+reference: defaults
+variants:
+  - name: defaults
+    description: the shipped defaults
+    set: []
+  - name: biased-sampling
+    description: half of each later TO phase's initial states chosen by critic/rollout disagreement
+    set: [training.biased_sampling=0.5]
+  - name: actor-tanh
+    description: the actor's output u_max·tanh, within the control limits
+    set: [networks.actor_output=tanh]
+  - name: batch-512
+    description: replay batches of 512 records instead of 128
+    set: [training.batch_size=512]
+  - name: prioritized
+    description: prioritized experience replay
+    set: [training.prioritized=true]
+evaluation:
+  region: hard
+  warm_start: both
+  checkpoints: {every_episodes: 200}
