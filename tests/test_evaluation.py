@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -16,12 +17,13 @@ from typer.testing import CliRunner
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.evaluation.comparison import IMPROVEMENT_RTOL, improvement, point_outcomes
+from cacto_cli.evaluation.results import GridResult, summarize
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart
 from cacto_cli.learning.checkpoint import latest_checkpoint
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
-from cacto_cli.to.runner import TOPool
+from cacto_cli.to.runner import DIVERGED_STATUS, TOPool
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 QUIET = Reporter(quiet=True)
@@ -140,6 +142,101 @@ def test_both_reports_per_point_costs_and_the_improvement_count(
     assert printed["naive"]["points"] == printed["policy"]["points"] == 12
 
 
+def _fail_policy_points(monkeypatch: pytest.MonkeyPatch, failed: list[int]) -> None:
+    """Policy-warm-started grids of grid-eval report the points ``failed`` as diverged warm starts."""
+    import cacto_cli.evaluation.run_eval as run_eval
+
+    solve = run_eval.evaluate_grid
+
+    def failing(*args: object, **kwargs: object) -> GridResult:
+        result = solve(*args, **kwargs)  # type: ignore[arg-type]
+        if result.warm_start != "policy":
+            return result
+        costs, successes = result.costs.copy(), result.successes.copy()
+        costs[failed], successes[failed] = np.nan, False
+        statuses = [DIVERGED_STATUS if i in failed else s for i, s in enumerate(result.statuses)]
+        summary = summarize(costs, successes, result.times, statuses)
+        return dataclasses.replace(
+            result, costs=costs, successes=successes, statuses=statuses, summary=summary
+        )
+
+    monkeypatch.setattr(run_eval, "evaluate_grid", failing)
+
+
+def test_both_gives_the_mean_with_the_naive_cost_where_the_policy_failed(
+    runs: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    run = _fresh_copy(runs["sl"], tmp_path / "run")
+    _fail_policy_points(monkeypatch, [0, 5])
+    out = tmp_path / "o"
+    printed = _invoke(["grid-eval", str(run), *GRID, "--warm-start", "both", "--out", str(out)])
+    naive = _rows(out / "grid_naive.csv")
+    policy = _rows(out / "grid_policy.csv")
+    assert [r["success"] for r in policy].count("0") == 2
+    # Independently, from the per-point CSVs: the policy's cost, the naive one at the failed points
+    # (a point where both failed is left out).
+    expected = [
+        float(p["cost"]) if p["success"] == "1" else float(n["cost"]) if n["success"] == "1" else np.nan
+        for n, p in zip(naive, policy, strict=True)
+    ]
+    fallback = printed["policy_with_fallback"]
+    assert fallback["mean"] == pytest.approx(np.nanmean(expected), rel=1e-12)
+    unsolved = sum(1 for n, p in zip(naive, policy, strict=True) if n["success"] == p["success"] == "0")
+    assert (fallback["points"], fallback["fallbacks"], fallback["unsolved"]) == (12, 2 - unsolved, unsolved)
+    assert printed["policy"]["failures"] == 2 and printed["policy"]["diverged_warm_starts"] == 2
+    solved = [float(p["cost"]) for p in policy if p["success"] == "1"]
+    assert printed["policy"]["mean"] == pytest.approx(np.mean(solved), rel=1e-12)
+    rows = _rows(out / "comparison.csv")
+    np.testing.assert_array_equal([float(r["fallback_cost"]) for r in rows], expected)
+    assert [r["outcome"] for r in rows if r["policy_success"] == "0"] == ["policy failed"] * 2
+    assert json.loads((out / "summary.json").read_text())["policy_with_fallback"] == fallback
+    table = CliRunner().invoke(app, ["grid-eval", str(run), *GRID, "--warm-start", "both", "--out", str(out)])
+    assert table.exit_code == 0, table.output
+    assert re.search(
+        r"policy, naive fallback\s+│\s+12\s+│\s+" + re.escape(f"{fallback['mean']:.5g}"), table.stdout
+    )
+
+
+def test_the_learning_curve_takes_the_naive_cost_where_a_cached_policy_grid_failed(
+    runs: dict[str, Path], tmp_path: Path
+) -> None:
+    run = _fresh_copy(runs["sl"], tmp_path / "run")
+    _invoke(["grid-eval", str(run), *GRID, "--all-checkpoints"])
+    cache = run / "eval" / "cache" / "hard"
+    (naive_path,) = cache.glob("naive-naive-*.json")
+    naive = {p["index"]: p for p in json.loads(naive_path.read_text())["record"]["points"]}
+    (entry_path,) = cache.glob("policy-0000020-*.json")
+    entry = json.loads(entry_path.read_text())
+    stored = entry["record"]["points"]
+    failed = [p["index"] for p in stored if naive[p["index"]]["success"]][:3]
+    for point in stored:
+        if point["index"] in failed:  # as a diverged warm start is stored
+            point.update(cost=None, success=False, status=DIVERGED_STATUS)
+    costs = np.array([np.nan if p["cost"] is None else p["cost"] for p in stored])
+    entry["record"]["summary"] = summarize(costs, np.array([p["success"] for p in stored]))
+    entry_path.write_text(json.dumps(entry))
+    points = _invoke(["grid-eval", str(run), *GRID, "--all-checkpoints"])["points"]
+    assert [p["cached"] for p in points] == [True, True, True]  # the edited entry is read as it is
+    expected = [
+        p["cost"] if p["success"] else naive[p["index"]]["cost"] if naive[p["index"]]["success"] else None
+        for p in stored
+    ]
+    expected_mean = np.mean([c for c in expected if c is not None])
+    final = points[-1]
+    assert final["fallback_mean"] == pytest.approx(expected_mean, rel=1e-12)
+    assert final["mean"] == pytest.approx(np.mean([p["cost"] for p in stored if p["success"]]), rel=1e-12)
+    unsolved = expected.count(None)
+    failures = sum(1 for p in stored if not p["success"])
+    assert (final["failures"], final["fallbacks"], final["unsolved"]) == (failures, 3, unsolved)
+    assert points[0]["fallback_mean"] == points[0]["mean"]  # the naive reference: nothing to fall back from
+    rows = _rows(run / "eval" / "learning_curve_hard_mesh5.csv")
+    assert list(rows[0])[:14] == [
+        "checkpoint", "updates", "to_episodes", "iteration", "warm_start", "mean", "median", "q1", "q3",
+        "failures", "improved", "worse", "mean_difference", "cached",
+    ]  # fmt: skip
+    assert float(rows[-1]["fallback_mean"]) == final["fallback_mean"] and rows[-1]["fallbacks"] == "3"
+
+
 def test_improvement_counts_on_known_costs(runs: dict[str, Path]) -> None:
     from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
 
@@ -220,7 +317,11 @@ def test_compare_writes_median_and_quartiles_per_group(runs: dict[str, Path], tm
     printed = _invoke(["grid-eval", str(sl), str(plain), "--compare", *GRID, "--out", str(out)])
     assert printed["groups"] == {"CACTO-SL (k_s=1000)": [str(sl)], "CACTO (k_s=0)": [str(plain)]}
     with (out / "compare.csv").open() as handle:
-        assert handle.readline().strip() == "group,to_episodes,median,q1,q3,runs"
+        header = handle.readline().strip()
+    # The original columns first (the mean over solved points), then the mean with fallback.
+    assert header == (
+        "group,to_episodes,median,q1,q3,runs,fallback_median,fallback_q1,fallback_q3,failures_median,failures_max"
+    )
     rows = _rows(out / "compare.csv")
     assert (out / "compare.png").read_bytes()[:4] == b"\x89PNG"
     for group in printed["groups"]:
@@ -234,6 +335,8 @@ def test_compare_writes_median_and_quartiles_per_group(runs: dict[str, Path], tm
     }
     sl_rows = [r for r in rows if r["group"] == "CACTO-SL (k_s=1000)"]
     assert [float(r["median"]) for r in sl_rows] == [curve[e] for e in (0, 4, 8)]
+    points = _invoke(["grid-eval", str(sl), *GRID, "--all-checkpoints"])["points"]
+    assert [float(r["fallback_median"]) for r in sl_rows] == [p["fallback_mean"] for p in points]
 
     labelled = _invoke(
         ["grid-eval", "--compare", "--label", f"all={sl},all={plain}", *GRID, "--out", str(out / "l")]

@@ -15,9 +15,11 @@ from cacto_cli.app import app
 from cacto_cli.commands.options import parse_fix
 from cacto_cli.config import load_config
 from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.evaluation.comparison import fallback_costs, fallback_summary, improvement, point_outcomes
+from cacto_cli.evaluation.curves import aggregate, value_at
 from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
 from cacto_cli.evaluation.outputs import write_grid_outputs
-from cacto_cli.evaluation.results import summarize
+from cacto_cli.evaluation.results import GridResult, summarize
 from cacto_cli.problem import rollout_naive
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
@@ -137,3 +139,83 @@ def test_grid_eval_naive_hard_region_176_points(tmp_path: Path) -> None:
     np.testing.assert_array_equal(ys[0], np.arange(-5.0, 6.0))
     assert all(float(r["vx"]) == 0.0 and float(r["vy"]) == 0.0 for r in rows)
     print(f"grid-eval hard (176 points, 2 workers) took {elapsed:.1f} s")
+
+
+def _crafted_grid(costs: list[float], successes: list[bool], warm_start: str) -> GridResult:
+    """A grid result with the given per-point outcomes (no solve), on points (i, 0, 0, 0)."""
+    n = len(costs)
+    states = np.zeros((n, 4))
+    states[:, 0] = np.arange(n)
+    statuses = ["Solve_Succeeded" if ok else "Diverged_Warm_Start" for ok in successes]
+    cost_array = np.array(costs, dtype=float)
+    ok = np.array(successes, dtype=bool)
+    return GridResult(
+        config_path="crafted.yaml",
+        system="double_integrator",
+        cost_name="reach_avoid",
+        region="hard",
+        warm_start=warm_start,
+        axes=("x",),
+        axis_values=[np.arange(n, dtype=float)],
+        mesh=1.0,
+        fix={},
+        state_names=("x", "y", "vx", "vy"),
+        t0=0.0,
+        horizon=10,
+        workers=1,
+        initial_states=states,
+        costs=cost_array,
+        successes=ok,
+        statuses=statuses,
+        iterations=np.zeros(n, dtype=int),
+        times=np.zeros(n),
+        wall_time=0.0,
+        summary=summarize(cost_array, ok),
+    )
+
+
+def test_the_mean_with_fallback_takes_the_naive_cost_where_the_policy_failed() -> None:
+    naive = _crafted_grid([10.0, 20.0, 30.0, 40.0, 50.0], [True, True, True, False, False], "naive")
+    # Point 1: the policy failed with a (meaningless) lower cost recorded; point 2: failed, no cost;
+    # point 3: only the policy solved; point 4: both failed.
+    policy = _crafted_grid([5.0, 1.0, float("nan"), 35.0, 7.0], [True, False, False, True, False], "policy")
+    costs, from_naive = fallback_costs(naive, policy)
+    np.testing.assert_array_equal(costs[:4], [5.0, 20.0, 30.0, 35.0])
+    assert np.isnan(costs[4]) and from_naive.tolist() == [False, True, True, False, False]
+    fallback = fallback_summary(naive, policy)
+    assert (fallback["points"], fallback["counted"], fallback["fallbacks"], fallback["unsolved"]) == (
+        5,
+        4,
+        2,
+        1,
+    )
+    assert fallback["mean"] == pytest.approx((5 + 20 + 30 + 35) / 4)
+    assert fallback["median"] == pytest.approx(25.0) and (fallback["min"], fallback["max"]) == (5.0, 35.0)
+    assert policy.summary["mean"] == pytest.approx((5 + 35) / 2)  # the solved-only mean, for contrast
+    # A failed policy point is never improved, whatever cost it recorded.
+    assert point_outcomes(naive, policy) == [
+        "improved",
+        "policy failed",
+        "policy failed",
+        "naive failed",
+        "both failed",
+    ]
+    gain = improvement(naive, policy)
+    assert (gain["improved"], gain["worse"], gain["policy_failures"]) == (1, 0, 3)
+
+
+def test_runs_with_different_checkpoints_are_compared_at_their_latest_count_at_or_before() -> None:
+    early = {0: 100.0, 200: 80.0, 400: 40.0}
+    late = {0: 100.0, 300: 60.0, 400: 20.0, 600: 10.0}
+    assert [value_at(late, e) for e in (0, 100, 300, 350, 600, 700)] == [100.0, 100.0, 60.0, 60.0, 10.0, None]
+    rows = aggregate({"g": [early, late]})
+    by_count = {r["to_episodes"]: (r["median"], r["runs"]) for r in rows}
+    # 200: early's 80 and late's naive 100; 300: 80 and 60; 600: only late is still running.
+    assert by_count == {
+        0: (100.0, 2),
+        200: (90.0, 2),
+        300: (70.0, 2),
+        400: (30.0, 2),
+        600: (10.0, 1),
+    }
+    assert aggregate({"g": [{0: 1.0, 5: None}]})[1:] == []  # a count without a value has no row

@@ -193,6 +193,12 @@ def _run_tables(outcome: RunGridOutcome) -> list[Table]:
         s = result.summary
         cells = [format_value(s[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
         table.add_row(label, str(s["points"]), *cells, failure_cell(s))
+    fallback = outcome.fallback
+    if fallback is not None:
+        # The policy where it solved, the naive solution elsewhere: what training's fallback gives.
+        cells = [format_value(fallback[k]) for k in ("mean", "median", "q1", "q3", "min", "max")]
+        note = f"{fallback['unsolved']} ({fallback['fallbacks']} from naive)"
+        table.add_row("policy, naive fallback", str(fallback["points"]), *cells, note)
     tables = [table]
     gain = outcome.improvement
     if gain is not None:
@@ -218,8 +224,9 @@ def _curve_table(outcome: CurveOutcome) -> Table:
         "checkpoint",
         "updates",
         "TO episodes",
-        "mean",
-        "median",
+        "mean with fallback",
+        "mean (solved)",
+        "median (solved)",
         "failures",
         "improved",
         "cached",
@@ -231,6 +238,7 @@ def _curve_table(outcome: CurveOutcome) -> Table:
             p.checkpoint,
             str(p.updates),
             str(p.to_episodes),
+            format_value((p.fallback or {}).get("mean")),
             format_value(p.summary.get("mean")),
             format_value(p.summary.get("median")),
             failure_cell(p.summary),
@@ -242,13 +250,24 @@ def _curve_table(outcome: CurveOutcome) -> Table:
 
 def _compare_table(outcome: CompareOutcome) -> Table:
     table = Table(title=f"{outcome.region} region mean cost across runs")
-    for column in ("group", "TO episodes", "median", "q1", "q3", "runs"):
+    columns = (
+        "group",
+        "TO episodes",
+        "median with fallback",
+        "q1",
+        "q3",
+        "median (solved)",
+        "failures",
+        "runs",
+    )
+    for column in columns:
         table.add_column(column, justify="right")
     for row in outcome.rows:
         table.add_row(
             row["group"],
             str(row["to_episodes"]),
-            *(format_value(row[k]) for k in ("median", "q1", "q3")),
+            *(format_value(row[k]) for k in ("fallback_median", "fallback_q1", "fallback_q3", "median")),
+            f"{format_value(row['failures_median'])} (max {format_value(row['failures_max'])})",
             str(row["runs"]),
         )
     return table

@@ -1,4 +1,5 @@
-"""Policy against naive warm start, point by point: improved, worse, the same, or failed."""
+"""Policy against naive warm start, point by point: improved, worse, the same, or failed; and the
+policy's costs with the naive solution where its warm start failed (what training's fallback gives)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.errors import InternalFailure
-from cacto_cli.evaluation.results import GridResult
+from cacto_cli.evaluation.results import GridResult, summarize
 
 # A policy cost counts as lower (or higher) than the naive one only beyond this relative difference:
 # two solves that reach the same minimum differ by round-off, which is no improvement.
@@ -61,4 +62,33 @@ def improvement(naive: GridResult, policy: GridResult, rtol: float = IMPROVEMENT
         "mean_difference": float(diff.mean()) if diff.size else None,
         "median_difference": float(np.median(diff)) if diff.size else None,
         "rtol": rtol,
+    }
+
+
+def fallback_costs(naive: GridResult, policy: GridResult) -> tuple[np.ndarray, np.ndarray]:
+    """Per point, what a user of the policy gets: its cost where its warm start solved, else the naive
+    warm start's cost (NaN where both failed), and which points took the naive cost.
+
+    Training does the same: a policy-warm-started solve that fails is solved again from the naive guess.
+    """
+    outcomes = point_outcomes(naive, policy)
+    from_naive = np.array([o == "policy failed" for o in outcomes], dtype=bool)
+    unsolved = np.array([o == "both failed" for o in outcomes], dtype=bool)
+    costs = np.where(from_naive, naive.costs, policy.costs).astype(float)
+    costs[unsolved] = np.nan
+    return costs, from_naive
+
+
+def fallback_summary(naive: GridResult, policy: GridResult) -> dict[str, Any]:
+    """Statistics of :func:`fallback_costs`: ``mean`` … ``max`` over the points with a cost, ``fallbacks``
+    (points that took the naive cost), ``unsolved`` (both warm starts failed: left out of the mean,
+    as they are of the naive and the policy means)."""
+    costs, from_naive = fallback_costs(naive, policy)
+    summary = summarize(costs, np.isfinite(costs))
+    return {
+        "points": summary["points"],
+        "counted": summary["solved"],
+        "fallbacks": int(from_naive.sum()),
+        "unsolved": summary["failures"],
+        **{k: summary[k] for k in ("mean", "median", "q1", "q3", "min", "max")},
     }

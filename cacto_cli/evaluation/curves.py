@@ -1,5 +1,9 @@
 """Learning curves of runs (SPEC §8): every checkpoint's policy grid against the TO episodes used so far,
 cached per checkpoint, and the comparison of several runs (the paper's Fig. 5: median and quartiles).
+
+Each point has two means: over the points the policy's warm start solved (``mean``), and with the
+naive solution where it failed (``fallback_mean``, what training's fallback gives a user; the naive
+grid is computed for every curve anyway). The figures draw the second as the main line.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from cacto_cli.evaluation.comparison import improvement
+from cacto_cli.evaluation.comparison import fallback_summary, improvement
 from cacto_cli.evaluation.grid import GridSpec, safe_name
 from cacto_cli.evaluation.outputs import write_compare, write_learning_curve
 from cacto_cli.evaluation.run_eval import LazyPool, naive_grid, policy_grid
@@ -37,10 +41,14 @@ class CurvePoint:
     summary: dict[str, Any]
     improvement: dict[str, Any] | None
     cached: bool
+    # The policy's costs with the naive ones where it failed (comparison.fallback_summary); for the
+    # naive point its own summary in that form.
+    fallback: dict[str, Any] | None = None
 
     def row(self) -> dict[str, Any]:
-        """Flat CSV/JSON row."""
+        """Flat CSV/JSON row (the columns before ``fallback_mean`` are the original ones)."""
         gain = self.improvement or {}
+        fallback = self.fallback or {}
         return {
             "checkpoint": self.checkpoint,
             "updates": self.updates,
@@ -52,7 +60,22 @@ class CurvePoint:
             "worse": gain.get("worse"),
             "mean_difference": gain.get("mean_difference"),
             "cached": self.cached,
+            **{f"fallback_{k}": fallback.get(k) for k in ("mean", "median", "q1", "q3")},
+            "fallbacks": fallback.get("fallbacks"),
+            "unsolved": fallback.get("unsolved"),
         }
+
+
+def naive_as_fallback(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """A naive grid's summary in the form of :func:`~cacto_cli.evaluation.comparison.fallback_summary`
+    (the 0-episode point of a curve: no policy yet, nothing to fall back from)."""
+    return {
+        "points": summary.get("points"),
+        "counted": summary.get("solved"),
+        "fallbacks": 0,
+        "unsolved": summary.get("failures"),
+        **{k: summary.get(k) for k in ("mean", "median", "q1", "q3", "min", "max")},
+    }
 
 
 def learning_curve(
@@ -81,7 +104,11 @@ def learning_curve(
     pool = shared or LazyPool(loaded.problem_spec, executor, resolve_workers(executor, workers), progress)
     with pool if owned else nullcontext(pool):
         naive, naive_cached = naive_grid(run, grid, pool)
-        points.append(CurvePoint("naive", 0, 0, 0, "naive", naive.summary, None, naive_cached))
+        points.append(
+            CurvePoint(
+                "naive", 0, 0, 0, "naive", naive.summary, None, naive_cached, naive_as_fallback(naive.summary)
+            )
+        )
         for _updates, path in found:
             checkpoint = run.load_policy(path)
             result = policy_grid(run, checkpoint, grid, pool)
@@ -95,6 +122,7 @@ def learning_curve(
                     result.result.summary,
                     improvement(naive, result.result),
                     result.cached,
+                    fallback_summary(naive, result.result),
                 )
             )
     return points
@@ -143,21 +171,45 @@ def default_group(training: TrainingSettings) -> str:
     return f"CACTO (k_s={k_s:g})" if k_s == 0 else f"CACTO-SL (k_s={k_s:g})"
 
 
-def curve_by_episodes(points: Sequence[CurvePoint]) -> dict[int, float]:
-    """to_episodes -> mean cost of the last checkpoint (most updates) with that count; naive at 0."""
-    curve: dict[int, float] = {}
+# What a curve point gives each measure of a learning curve (None: no value at that point).
+CURVE_MEASURES: dict[str, Callable[[CurvePoint], float | None]] = {
+    "mean": lambda p: p.summary.get("mean"),
+    "fallback_mean": lambda p: (p.fallback or {}).get("mean"),
+    "failures": lambda p: p.summary.get("failures"),
+}
+
+
+def curve_by_episodes(points: Sequence[CurvePoint], measure: str = "mean") -> dict[int, float | None]:
+    """to_episodes -> ``measure`` (:data:`CURVE_MEASURES`) of the last checkpoint (most updates) with
+    that count, None where it has no value (e.g. no point solved); the naive grid at 0."""
+    value_of = CURVE_MEASURES[measure]
+    curve: dict[int, float | None] = {}
     for point in sorted(points, key=lambda p: (p.to_episodes, p.updates)):
-        if point.summary.get("mean") is not None:
-            curve[point.to_episodes] = float(point.summary["mean"])
+        value = value_of(point)
+        curve[point.to_episodes] = None if value is None else float(value)
     return curve
 
 
-def aggregate(curves: Mapping[str, Sequence[Mapping[int, float]]]) -> list[dict[str, Any]]:
-    """Per group and episode count: median and quartiles across the runs that have that point."""
+def value_at(curve: Mapping[int, float | None], episodes: int) -> float | None:
+    """The curve's value at its latest count at or before ``episodes``; None before its first count,
+    after its last (a run contributes only inside its own span) or where that count has no value."""
+    counts = [e for e in curve if e <= episodes]
+    if not counts or episodes > max(curve):
+        return None
+    return curve[max(counts)]
+
+
+def aggregate(curves: Mapping[str, Sequence[Mapping[int, float | None]]]) -> list[dict[str, Any]]:
+    """Per group and episode count (every count of any of its runs): median, quartiles and largest value
+    across the runs, each at its latest count at or before it (runs may have different checkpoint
+    counts); ``runs``: how many had a value there."""
     rows = []
     for group, run_curves in curves.items():
         for episodes in sorted({e for curve in run_curves for e in curve}):
-            values = np.array([curve[episodes] for curve in run_curves if episodes in curve])
+            found = [value_at(curve, episodes) for curve in run_curves]
+            values = np.array([v for v in found if v is not None])
+            if not values.size:
+                continue
             q1, median, q3 = np.percentile(values, [25, 50, 75])
             rows.append(
                 {
@@ -167,8 +219,47 @@ def aggregate(curves: Mapping[str, Sequence[Mapping[int, float]]]) -> list[dict[
                     "q1": float(q1),
                     "q3": float(q3),
                     "runs": len(values),
+                    "max": float(values.max()),
                 }
             )
+    return rows
+
+
+def compare_rows(curves: Mapping[str, Sequence[Sequence[CurvePoint]]]) -> list[dict[str, Any]]:
+    """The rows of compare.csv: per group and episode count the median and quartiles across runs of the
+    solved-points mean (``median``, ``q1``, ``q3``), of the mean with fallback (``fallback_*``) and the
+    median and largest number of policy failures."""
+    by_measure = {
+        measure: {
+            (r["group"], r["to_episodes"]): r
+            for r in aggregate(
+                {g: [curve_by_episodes(p, measure) for p in runs] for g, runs in curves.items()}
+            )
+        }
+        for measure in CURVE_MEASURES
+    }
+    rows = []
+    keys = sorted(
+        {key for found in by_measure.values() for key in found},
+        key=lambda key: (list(curves).index(key[0]), key[1]),
+    )
+    for group, episodes in keys:
+        solved = by_measure["mean"].get((group, episodes))
+        fallback = by_measure["fallback_mean"].get((group, episodes))
+        failures = by_measure["failures"].get((group, episodes))
+        rows.append(
+            {
+                "group": group,
+                "to_episodes": episodes,
+                **{k: None if solved is None else solved[k] for k in ("median", "q1", "q3")},
+                "runs": max(r["runs"] for r in (solved, fallback, failures) if r is not None),
+                **{
+                    f"fallback_{k}": None if fallback is None else fallback[k] for k in ("median", "q1", "q3")
+                },
+                "failures_median": None if failures is None else failures["median"],
+                "failures_max": None if failures is None else int(failures["max"]),
+            }
+        )
     return rows
 
 
@@ -220,7 +311,7 @@ def compare_runs(
             )
             for run in members
         ]
-    rows = aggregate({g: [curve_by_episodes(points) for points in c] for g, c in curves.items()})
+    rows = compare_rows(curves)
     title = f"{grid.region} region mean cost: median and quartiles across runs"
     files = write_compare(rows, out, title)
     paths = {name: [run.path for run in members] for name, members in groups.items()}

@@ -235,28 +235,40 @@ def plot_difference(naive: GridResult, policy: GridResult, outcomes: Sequence[st
 
 
 def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: str) -> Path:
-    """Region mean cost against TO episodes; the naive warm start as the 0-episode point and a line."""
+    """Region mean cost against TO episodes: with the naive cost where the policy failed (the main
+    line) and over the solved points only (dashed); the naive warm start as the 0-episode point and a
+    line."""
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
     naive = [p for p in points if p.warm_start == "naive" and p.summary.get("mean") is not None]
-    policy = sorted(
-        (p for p in points if p.warm_start == "policy" and p.summary.get("mean") is not None),
-        key=lambda p: (p.to_episodes, p.updates),
-    )
+    policy = sorted((p for p in points if p.warm_start == "policy"), key=lambda p: (p.to_episodes, p.updates))
     if naive:
         ax.axhline(
             naive[0].summary["mean"], color="0.4", linestyle="--", linewidth=1.0, label="naive warm start"
         )
-    last: dict[int, float] = {p.to_episodes: float(p.summary["mean"]) for p in policy}
-    xs = ([0] if naive else []) + sorted(last)
-    ys = ([float(naive[0].summary["mean"])] if naive else []) + [last[e] for e in sorted(last)]
-    ax.plot(
-        xs, ys, "-", color="tab:blue", linewidth=1.6, label="policy warm start (last checkpoint per count)"
-    )
-    if policy:
+    start = [(0, float(naive[0].summary["mean"]))] if naive else []
+    with_fallback = [(p, (p.fallback or {}).get("mean")) for p in policy]
+    solved_only = [(p, p.summary.get("mean")) for p in policy]
+    for values, style, width, label in (
+        (with_fallback, "-", 1.6, "policy warm start, naive where it failed (last checkpoint per count)"),
+        (solved_only, "--", 1.0, "policy warm start, solved points only"),
+    ):
+        last = {p.to_episodes: float(v) for p, v in values if v is not None}
+        line = start + sorted(last.items())
+        if line:
+            ax.plot(
+                [e for e, _ in line],
+                [v for _, v in line],
+                style,
+                color="tab:blue",
+                linewidth=width,
+                label=label,
+            )
+    shown = [(p.to_episodes, float(v)) for p, v in with_fallback if v is not None]
+    if shown:
         ax.plot(
-            [p.to_episodes for p in policy],
-            [p.summary["mean"] for p in policy],
+            [e for e, _ in shown],
+            [v for _, v in shown],
             "o",
             color="tab:blue",
             markersize=4,
@@ -265,7 +277,7 @@ def plot_learning_curve(points: Sequence[CurvePoint], path: str | Path, title: s
     if naive:
         ax.plot([0], [naive[0].summary["mean"]], "s", color="0.4", markersize=6)
     ax.set_xlabel("TO episodes")
-    ax.set_ylabel("mean optimal cost over the region")
+    ax.set_ylabel("mean optimal cost over the region\n(policy warm start, naive where it failed)")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
     return save(fig, path)
@@ -277,7 +289,8 @@ def plot_compare(
     title: str,
     reference_lines: Mapping[str, float] | None = None,
 ) -> Path:
-    """The paper's Fig. 5: per group the median across runs, shaded between the quartiles.
+    """The paper's Fig. 5: per group the median across runs of the mean with fallback (the naive cost
+    where the policy failed), shaded between the quartiles; the median over solved points dotted.
 
     ``reference_lines``: horizontal dashed lines by label, e.g. {"naive": 92.2}.
     """
@@ -287,24 +300,41 @@ def plot_compare(
     groups = list(dict.fromkeys(row["group"] for row in rows))
     for k, group in enumerate(groups):
         mine = [row for row in rows if row["group"] == group]
-        xs = np.array([row["to_episodes"] for row in mine], dtype=float)
         colour = colours(k % 10)
         runs = max(row["runs"] for row in mine)
+        main = [row for row in mine if row.get("fallback_median") is not None]
+        xs = np.array([row["to_episodes"] for row in main], dtype=float)
         ax.plot(
             xs,
-            [row["median"] for row in mine],
+            [row["fallback_median"] for row in main],
             "o-",
             color=colour,
             markersize=3,
             label=f"{group} ({runs} runs)",
         )
         ax.fill_between(
-            xs, [row["q1"] for row in mine], [row["q3"] for row in mine], color=colour, alpha=0.25
+            xs,
+            [row["fallback_q1"] for row in main],
+            [row["fallback_q3"] for row in main],
+            color=colour,
+            alpha=0.25,
         )
+        solved = [row for row in mine if row.get("median") is not None]
+        ax.plot(
+            [row["to_episodes"] for row in solved],
+            [row["median"] for row in solved],
+            ":",
+            color=colour,
+            linewidth=1.0,
+        )
+    if groups:
+        ax.plot([], [], ":", color="0.2", linewidth=1.0, label="median over solved points only")
     for k, (label, value) in enumerate((reference_lines or {}).items()):
         ax.axhline(value, color="0.3", linestyle=("--", ":", "-.")[k % 3], linewidth=1.0, label=label)
     ax.set_xlabel("TO episodes")
-    ax.set_ylabel("mean optimal cost over the region (median across runs)")
+    ax.set_ylabel(
+        "mean optimal cost over the region, median across runs\n(policy warm start, naive where it failed)"
+    )
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
     return save(fig, path)

@@ -8,14 +8,28 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cacto_cli.evaluation.comparison import point_outcomes
+from cacto_cli.evaluation.comparison import fallback_costs, point_outcomes
 from cacto_cli.evaluation.results import GridResult, PolicyGrid, grid_record
 from cacto_cli.files import atomic_text_file, atomic_write_text, ensure_dir
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.curves import CurvePoint
 
-COMPARE_COLUMNS = ("group", "to_episodes", "median", "q1", "q3", "runs")
+# median, q1, q3: of the mean over the solved points (the original columns); fallback_*: of the mean
+# with the naive cost where the policy's warm start failed; failures: the policy's, per run.
+COMPARE_COLUMNS = (
+    "group",
+    "to_episodes",
+    "median",
+    "q1",
+    "q3",
+    "runs",
+    "fallback_median",
+    "fallback_q1",
+    "fallback_q3",
+    "failures_median",
+    "failures_max",
+)
 
 
 def csv_value(value: Any) -> Any:
@@ -56,8 +70,10 @@ def write_grid_outputs(result: GridResult, out_dir: str | Path, stem: str = "gri
 
 
 def write_comparison_csv(path: Path, naive: GridResult, policy: PolicyGrid) -> Path:
-    """Per point: state, naive and policy costs, their difference, the outcome and the rollout cost."""
+    """Per point: state, naive and policy costs, their difference, the outcome, the rollout cost and
+    the cost with fallback (the policy's where it solved, else the naive one; nan where both failed)."""
     outcomes = point_outcomes(naive, policy.result)
+    with_fallback, _from_naive = fallback_costs(naive, policy.result)
     with atomic_text_file(path) as handle:
         writer = csv.writer(handle)
         writer.writerow(
@@ -72,6 +88,7 @@ def write_comparison_csv(path: Path, naive: GridResult, policy: PolicyGrid) -> P
                 "outcome",
                 "improved",
                 "rollout_cost",
+                "fallback_cost",
             ]
         )
         for i in range(naive.points):
@@ -88,6 +105,7 @@ def write_comparison_csv(path: Path, naive: GridResult, policy: PolicyGrid) -> P
                     outcomes[i],
                     int(outcomes[i] == "improved"),
                     repr(float(policy.rollout_costs[i])),
+                    repr(float(with_fallback[i])),
                 ]
             )
     return path
@@ -129,6 +147,6 @@ def write_compare(
         writer = csv.DictWriter(handle, fieldnames=list(COMPARE_COLUMNS))
         writer.writeheader()
         for row in rows:
-            writer.writerow({k: csv_value(row[k]) for k in COMPARE_COLUMNS})
+            writer.writerow({k: csv_value(row.get(k)) for k in COMPARE_COLUMNS})
     plot_compare(rows, files["png"], title, reference_lines)
     return files

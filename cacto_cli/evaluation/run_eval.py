@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.evaluation.cache import GridCache, cache_key
-from cacto_cli.evaluation.comparison import improvement, point_outcomes
+from cacto_cli.evaluation.comparison import fallback_summary, improvement, point_outcomes
 from cacto_cli.evaluation.grid import GridSpec, check_warm_start, evaluate_grid, region_horizon, safe_name
 from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs
 from cacto_cli.evaluation.results import GridResult, PolicyGrid, finite_or_none
@@ -121,6 +121,8 @@ class RunGridOutcome:
     improvement: dict[str, Any] | None
     out_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
+    # With both warm starts: the policy's costs, the naive ones where the policy's failed.
+    fallback: dict[str, Any] | None = None
 
     def record(self) -> dict[str, Any]:
         """The JSON summary (also written as summary.json)."""
@@ -149,6 +151,7 @@ class RunGridOutcome:
             "naive": None if self.naive is None else self.naive.summary,
             "naive_cached": self.naive_cached,
             "policy": None if self.policy is None else self.policy.result.summary,
+            "policy_with_fallback": self.fallback,
             "rollout": rollout,
             "improvement": self.improvement,
             "files": {k: str(v) for k, v in self.files.items()},
@@ -201,10 +204,14 @@ def grid_eval_run(
             naive, naive_cached = naive_grid(run, grid, pool)
         if chosen is not None:
             policy = policy_grid(run, chosen, grid, pool, use_cache=False)
-    gain = improvement(naive, policy.result) if naive is not None and policy is not None else None
+    gain = fallback = None
+    if naive is not None and policy is not None:
+        gain = improvement(naive, policy.result)
+        fallback = fallback_summary(naive, policy.result)
     outcome = RunGridOutcome(
         run.path, grid.region, warm_start, chosen, naive, naive_cached, policy, gain, ensure_dir(out)
     )
+    outcome.fallback = fallback
     if naive is not None:
         for kind, path in write_grid_outputs(naive, out, "grid_naive").items():
             outcome.files[f"naive_{kind}"] = path
