@@ -18,13 +18,23 @@ from tiny_runs import TINY_TOY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
+from cacto_cli.evaluation.curves import CurvePoint, naive_as_fallback
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.run_dir import RunDir
 from cacto_cli.study.evaluate import first_at_or_after
 from cacto_cli.study.runner import StudyOutcome, run_study
 from cacto_cli.study.runs import PARTIAL
 from cacto_cli.study.spec import load_study
-from cacto_cli.study.summary import add_p3_ratios, episodes_to_reach, summarize_variant
+from cacto_cli.study.summary import (
+    add_p3_ratios,
+    automatic_levels,
+    episodes_to_reach,
+    first_reach,
+    level_table,
+    median_curve,
+    summarize_run,
+    summarize_variant,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 TOY = REPO / "plugins" / "single_integrator_1d.yaml"
@@ -144,19 +154,23 @@ def test_the_study_writes_the_summary_table_and_the_figure(tiny_study: dict[str,
             final = curve["points"][-1]
             assert (final["updates"], final["to_episodes"]) == (40, 12)
             assert run["final_mean"] == pytest.approx(final["mean"])
+            assert run["final_fallback_mean"] == pytest.approx(final["fallback_mean"])
+            assert run["policy_failures"] == final["failures"]
             assert run["improved"] == final["improved"] and run["worse"] == final["worse"]
-            finals.append(final["mean"])
+            finals.append(final["fallback_mean"])
             assert run["wall_seconds"] > 0 and run["to_episodes"] == 12
         q1, median, q3 = np.percentile(finals, [25, 50, 75])
-        assert variant["runs"] == 2 and variant["final_mean"] == pytest.approx(
+        assert variant["runs"] == 2 and variant["final_fallback_mean"] == pytest.approx(
             {"median": median, "q1": q1, "q3": q3}
         )
     assert summary["variants"][0]["p3_ratio"] in (None, 1.0)  # the reference against itself
     table = (out / "summary.md").read_text().splitlines()
-    rows = [line for line in table if line.startswith("| SL ") or line.startswith("| CACTO ")]
-    assert len(rows) == 2 and "| variant |" in "\n".join(table)
+    rows = [line for line in table if line.startswith("| SL |") or line.startswith("| CACTO |")]
+    assert len(rows) == 2 + 4  # the variant table and the run table
+    assert "| variant | runs | final mean with fallback, median [q1, q3] |" in "\n".join(table)
+    assert "## TO episodes for the median curve to first reach a mean of L" in table
     compare = (out / "compare.csv").read_text().splitlines()
-    assert compare[0] == "group,to_episodes,median,q1,q3,runs"
+    assert compare[0].startswith("group,to_episodes,median,q1,q3,runs,fallback_median,")
     assert [line.split(",")[:2] for line in compare[1:]] == [
         [group, str(e)] for group in ("SL", "CACTO") for e in (0, 6, 12)
     ]
@@ -184,6 +198,29 @@ def test_a_second_invocation_trains_and_solves_nothing(
     assert {p["state"] for p in record["planned"]} == {"finished"}
     assert _snapshot(tiny_study["out"]) == before
     assert len(record["runs"]) == 4
+
+
+def test_levels_from_the_study_file_give_the_table_of_first_reaches(tiny_study: dict[str, Any]) -> None:
+    spec = yaml.safe_load(tiny_study["path"].read_text())
+    summary = json.loads((tiny_study["out"] / "summary.json").read_text())
+    curves = {v["variant"]: {int(e): m for e, m in v["median_curve"].items()} for v in summary["variants"]}
+    levels = sorted({m for curve in curves.values() for m in curve.values()}, reverse=True)[:3]
+    spec["levels"] = levels
+    path = tiny_study["path"].with_name("with_levels.yaml")
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
+    result = CliRunner().invoke(app, ["study", str(path), "--json"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)
+    assert record["trained"] == [] and record["levels"]["values"] == levels
+    # Independently: the first count of each median curve with fallback at or below the level.
+    for row in record["levels"]["rows"]:
+        for name, curve in curves.items():
+            first = next((e for e in sorted(curve) if curve[e] <= row["level"]), None)
+            assert row["episodes"][name] == first
+        sl, cacto = row["episodes"]["SL"], row["episodes"]["CACTO"]
+        assert row["ratio"]["CACTO"] == (cacto / sl if sl and cacto is not None else None)
+    markdown = (tiny_study["out"] / "summary.md").read_text()
+    assert "| level | SL | CACTO | CACTO / SL |" in markdown and "Levels: from the study file." in markdown
 
 
 def test_one_study_at_a_time_per_directory_and_a_stale_lock_is_taken_over(tiny_study: dict[str, Any]) -> None:
@@ -237,19 +274,59 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path: Path) -> None:
     assert not (tmp_path / "out").exists()
 
 
-def test_p3_on_a_hand_made_curve() -> None:
+def test_p3_and_the_levels_on_hand_made_median_curves() -> None:
     # naive 100, final 10: the gap is 90, so within 10 % means <= 19, first reached at 200 episodes.
     assert episodes_to_reach({0: 100.0, 100: 60.0, 200: 15.0, 300: 12.0, 400: 10.0}) == 200
     assert episodes_to_reach({0: 100.0, 100: 19.0, 200: 30.0, 400: 10.0}) == 100  # first, not last
     assert episodes_to_reach({0: 10.0, 100: 12.0, 200: 11.0}) is None  # no gain over naive
     assert episodes_to_reach({0: 10.0, 100: 10.0 - 1e-12}) is None  # a round-off gain is none
-    rows_a = [{"to_episodes": e, "median": v} for e, v in ((0, 100.0), (400, 50.0), (800, 10.0))]
+    # P3 is taken on the median curve with fallback; the solved-only median (here falling to 0 at
+    # once, as a curve whose failing points are left out can) plays no part.
+    rows_a = [
+        {"to_episodes": e, "fallback_median": v, "median": 0.0}
+        for e, v in ((0, 100.0), (400, 50.0), (800, 10.0))
+    ]
     rows_b = [
-        {"to_episodes": e, "median": v} for e, v in ((0, 100.0), (25, 90.0), (3600, 15.0), (4000, 10.0))
+        {"to_episodes": e, "fallback_median": v, "median": 0.0}
+        for e, v in ((0, 100.0), (25, 90.0), (3600, 15.0), (4000, 10.0))
     ]
     variants = [summarize_variant("SL", [], 0, rows_a), summarize_variant("CACTO", [], 0, rows_b)]
     add_p3_ratios(variants, "SL")
     assert [(v["p3_episodes"], v["p3_ratio"]) for v in variants] == [(800, 1.0), (3600, 4.5)]
+    curves = {"SL": median_curve(rows_a), "CACTO": median_curve(rows_b)}
+    assert first_reach(curves["CACTO"], 90.0) == 25 and first_reach(curves["CACTO"], 5.0) is None
+    table = level_table(curves, [95.0, 50.0, 12.0, 5.0], "SL")
+    assert [(r["level"], r["episodes"], r["ratio"]["CACTO"]) for r in table] == [
+        (95.0, {"SL": 400, "CACTO": 25}, 25 / 400),
+        (50.0, {"SL": 400, "CACTO": 3600}, 9.0),
+        (12.0, {"SL": 800, "CACTO": 4000}, 5.0),
+        (5.0, {"SL": None, "CACTO": None}, None),
+    ]
+    # Automatic levels: half, 90 % and all of the way from the naive mean (100) to the final one (10).
+    assert automatic_levels(100.0, 10.0) == pytest.approx((55.0, 19.0, 10.0))
+    assert automatic_levels(100.0, 10.0)[-1] == 10.0  # exactly the final value, so the reference reaches it
+    assert automatic_levels(10.0, 12.0) == () and automatic_levels(None, 1.0) == ()
+
+
+def test_a_run_summary_takes_the_naive_cost_where_the_final_policy_failed() -> None:
+    naive_summary = {"points": 3, "solved": 3, "failures": 0, "mean": 30.0}
+    naive = CurvePoint("naive", 0, 0, 0, "naive", naive_summary, None, True, naive_as_fallback(naive_summary))
+    final = CurvePoint(
+        "0000040",
+        40,
+        12,
+        2,
+        "policy",
+        {"points": 3, "solved": 2, "failures": 1, "mean": 5.0},
+        {"improved": 2, "worse": 0, "same": 0, "policy_failures": 1},
+        True,
+        {"points": 3, "counted": 3, "fallbacks": 1, "unsolved": 0, "mean": 15.0},
+    )
+    run = summarize_run("SL", 0, Path("run"), [naive, final], [])
+    assert (run.final_fallback_mean, run.final_mean, run.policy_failures) == (15.0, 5.0, 1)
+    assert run.fallback_curve == {0: 30.0, 12: 15.0} and run.curve == {0: 30.0, 12: 5.0}
+    assert run.failures_curve == {0: 0.0, 12: 1.0}
+    assert run.p3_episodes == 12
 
 
 def test_checkpoints_at_or_after_each_target() -> None:
@@ -271,6 +348,10 @@ BAD_STUDIES = [
     ({"evaluation": {"checkpoints": {"each": 5}}}, "evaluation.checkpoints.each: unknown rule"),
     ({"evaluation": {"fix": {"v": 1.0}}}, "evaluation.fix.v: unknown state"),
     ({"reference": "B"}, "reference: unknown variant 'B'"),
+    ({"levels": 75}, "levels: expected 'auto' or a list of region mean costs"),
+    ({"levels": [75, "60"]}, "levels[1]: expected a finite number, got '60'"),
+    ({"levels": [75, float("nan")]}, "levels[1]: expected a finite number, got nan"),
+    ({"levels": [50, 50]}, "levels: a level is listed twice"),
 ]
 
 

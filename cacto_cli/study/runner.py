@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from cacto_cli.evaluation.curves import aggregate
+from cacto_cli.evaluation.curves import CurvePoint, compare_rows
 from cacto_cli.evaluation.outputs import write_compare
 from cacto_cli.files import ensure_dir
 from cacto_cli.learning.metrics import MetricsLog
@@ -27,8 +27,12 @@ from cacto_cli.study.lock import study_lock
 from cacto_cli.study.runs import FINISHED, PlannedRun, plan_runs, train_run
 from cacto_cli.study.spec import StudySpec
 from cacto_cli.study.summary import (
+    AUTO_LEVEL_FRACTIONS,
     RunSummary,
     add_p3_ratios,
+    automatic_levels,
+    level_table,
+    median_curve,
     summarize_run,
     summarize_variant,
     write_atomic,
@@ -48,6 +52,7 @@ class StudyOutcome:
     solved_grids: int = 0
     runs: list[RunSummary] = field(default_factory=list)
     variants: list[dict[str, Any]] = field(default_factory=list)
+    levels: dict[str, Any] = field(default_factory=dict)
     files: dict[str, Path] = field(default_factory=dict)
     stopped_by_signal: int | None = None
     stopped_in: Path | None = None
@@ -79,6 +84,7 @@ class StudyOutcome:
             "trained": [{"variant": v, "seed": s} for v, s in self.trained],
             "solved_grids": self.solved_grids,
             "variants": self.variants,
+            "levels": self.levels,
             "runs": [r.row() for r in self.runs],
             "files": {k: str(v) for k, v in self.files.items()},
         }
@@ -167,22 +173,24 @@ def _check_training_possible(spec: StudySpec, plans: Sequence[PlannedRun], selec
 
 
 def _summarize(outcome: StudyOutcome, evaluations: dict[tuple[str, int], RunEvaluation]) -> None:
-    """The per-run and per-variant numbers, compare.csv/png and summary.json/md."""
+    """The per-run and per-variant numbers, the level table, compare.csv/png and summary.json/md."""
     spec = outcome.spec
     planned_count = {v.name: len(spec.seeds) for v in spec.variants}
     by_variant: dict[str, list[RunSummary]] = {v.name: [] for v in spec.variants}
+    points: dict[str, list[list[CurvePoint]]] = {v.name: [] for v in spec.variants}
     for (variant, seed), evaluation in evaluations.items():
         metrics = MetricsLog(evaluation.run_dir / "metrics.jsonl").read()
         summary = summarize_run(variant, seed, evaluation.run_dir, evaluation.points, metrics)
         by_variant[variant].append(summary)
+        points[variant].append(evaluation.points)
         outcome.runs.append(summary)
-    curves = {name: [r.curve for r in runs] for name, runs in by_variant.items() if runs}
-    rows = aggregate(curves)
+    rows = compare_rows({name: curves for name, curves in points.items() if curves})
     outcome.variants = [
         summarize_variant(name, runs, planned_count[name], [r for r in rows if r["group"] == name])
         for name, runs in by_variant.items()
     ]
     add_p3_ratios(outcome.variants, spec.reference)
+    outcome.levels = _levels(spec, outcome.variants, rows)
     out = spec.out
     if rows:
         title = (
@@ -191,3 +199,25 @@ def _summarize(outcome: StudyOutcome, evaluations: dict[tuple[str, int], RunEval
         for key, path in write_compare(rows, out, title, _reference_lines(outcome.variants)).items():
             outcome.files[f"compare_{key}"] = path
     outcome.files.update(write_summary(out, outcome.record()))
+
+
+def _levels(
+    spec: StudySpec, variants: Sequence[dict[str, Any]], rows: Sequence[dict[str, Any]]
+) -> dict[str, Any]:
+    """The study file's levels (or the automatic ones) and the episodes each median curve needs."""
+    if spec.levels is not None:
+        levels, source = spec.levels, "from the study file"
+    else:
+        reference = next(v for v in variants if v["variant"] == spec.reference)
+        levels = automatic_levels(reference["naive_mean"], reference["final_fallback_mean"]["median"])
+        shares = ", ".join(f"{f:.0%}" for f in AUTO_LEVEL_FRACTIONS)
+        source = (
+            f"automatic, {shares} of the way from the naive mean to `{spec.reference}`'s final median "
+            "with fallback (set `levels:` in the study file to choose them)"
+        )
+    curves = {v["variant"]: median_curve([r for r in rows if r["group"] == v["variant"]]) for v in variants}
+    return {
+        "values": list(levels),
+        "source": source,
+        "rows": level_table({k: c for k, c in curves.items() if c}, levels, spec.reference),
+    }

@@ -27,7 +27,7 @@ from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.plugins import suggest
 from cacto_cli.settings import Settings
 
-TOP_KEYS = ("description", "base", "out", "seeds", "set", "reference", "variants", "evaluation")
+TOP_KEYS = ("description", "base", "out", "seeds", "set", "reference", "levels", "variants", "evaluation")
 VARIANT_KEYS = ("name", "description", "set", "checkpoints")
 EVALUATION_KEYS = ("region", "mesh", "fix", "warm_start", "checkpoints")
 CHECKPOINT_RULES = ("every", "every_episodes")
@@ -105,6 +105,9 @@ class StudySpec:
     variants: tuple[Variant, ...]
     reference: str
     evaluation: StudyEvaluation
+    # Region means for the "TO episodes to first reach L" table; None: chosen from the reference
+    # variant's results (see cacto_cli.study.summary.automatic_levels).
+    levels: tuple[float, ...] | None = None
 
     def variant(self, name: str) -> Variant:
         """The variant called ``name``."""
@@ -135,6 +138,7 @@ class StudySpec:
             "seeds": list(self.seeds),
             "set": list(self.common),
             "reference": self.reference,
+            "levels": "auto" if self.levels is None else list(self.levels),
             "variants": [
                 {"name": v.name, "description": v.description, "set": list(v.overrides)}
                 for v in self.variants
@@ -256,6 +260,19 @@ def _evaluation(check: _Checker, value: Any) -> StudyEvaluation:
     return StudyEvaluation(region, mesh, fix, warm_start, _checkpoints(check, value.get("checkpoints")))
 
 
+def _levels(check: _Checker, value: Any) -> tuple[float, ...] | None:
+    if value is None or value == "auto":
+        return None
+    if not isinstance(value, list):
+        raise check.fail(
+            "levels", f"expected 'auto' or a list of region mean costs (e.g. [75, 60]), got {value!r}"
+        )
+    levels = tuple(_number(check, f"levels[{k}]", v) for k, v in enumerate(value))
+    if len(set(levels)) != len(levels):
+        raise check.fail("levels", f"a level is listed twice: {value}")
+    return levels
+
+
 def _resolve_base(check: _Checker, value: Any) -> Path:
     text = check.text("base", value)
     base = Path(os.path.expanduser(text))
@@ -320,6 +337,7 @@ def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None 
     seeds = _seeds(check, raw["seeds"])
     common = check.overrides("set", raw.get("set"))
     evaluation = _evaluation(check, raw.get("evaluation"))
+    levels = _levels(check, raw.get("levels"))
     out_dir = (
         Path(out)
         if out is not None
@@ -369,5 +387,5 @@ def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None 
         names = [v.name for v in variants]
         raise check.fail("reference", f"unknown variant {reference!r}{suggest(str(reference), names)}")
     return StudySpec(
-        study_path, description, base, out_dir, seeds, common, tuple(variants), reference, evaluation
+        study_path, description, base, out_dir, seeds, common, tuple(variants), reference, evaluation, levels
     )
