@@ -42,7 +42,10 @@ training:
   lr_actor: 1.0e-3
   tau: 1.0e-3
   td_steps: 50
-  k_s: 1000.0                  # 0 is plain CACTO
+  # Sobolev weight (0 is plain CACTO). 10 rather than the paper's 1000: over 3 seeds the k_s sweep
+  # (examples/studies/di_ks_sweep.yaml, docs/results.md) ends at Hard-Region means 20.2-21.7 with 10
+  # against 23.5-74.1 with 1000.
+  k_s: 10.0
   # The reference uses 1e-2 L1 and L2 on the actor; measured here it drives every actor weight to
   # ~1e-4 (a zero policy) within the default run, so the default is off (docs/results.md).
   reg_l1: 0.0

@@ -3,9 +3,10 @@
 # Runs go to runs/studies/di_cacto_vs_sl/<variant>/s<seed>/ (relative to where it is run; --out
 # changes it); the study directory gets compare.png, compare.csv, summary.md and summary.json.
 description: >-
-  Double integrator, Hard Region: CACTO-SL with the shipped defaults against plain CACTO with the
-  paper's schedule (25 TO episodes, then 80 updates, per iteration), and CACTO-SL with the
-  reference's episode sampling (no episode forced to start at t = 0).
+  Double integrator, Hard Region: CACTO-SL with the shipped defaults and with the paper's Sobolev
+  weight (k_s 1000) against plain CACTO with the paper's schedule (25 TO episodes, then 80 updates,
+  per iteration), and CACTO-SL (k_s 1000) with the reference's episode sampling (no episode forced
+  to start at t = 0).
 base: ../../plugins/double_integrator.yaml    # relative to this file
 out: runs/studies/di_cacto_vs_sl
 seeds: [0, 1, 2, 3, 4]
@@ -15,8 +16,11 @@ reference: CACTO-SL                           # P3 ratios are taken against this
 levels: [75, 60, 50]
 variants:
   - name: CACTO-SL
-    description: the shipped defaults (k_s 1000, e_update 200, K 1000 -> 16000, 50k updates)
+    description: the shipped defaults (k_s 10, e_update 200, K 1000 -> 16000, 50k updates)
     set: []
+  - name: CACTO-SL-ks1000
+    description: the shipped schedule with the paper's Sobolev weight, k_s 1000 (the default before)
+    set: [training.k_s=1000]
   - name: CACTO
     description: k_s 0 with the paper's CACTO schedule, e_update 25 and K = 80, 50k updates
     set:
@@ -27,8 +31,9 @@ variants:
     # 625 iterations of 25 episodes: a curve point every 400 episodes keeps the evaluation to 40 grids.
     checkpoints: {every_episodes: 400}
   - name: CACTO-SL-ref-sampling
-    description: the shipped CACTO-SL schedule with the reference's sampling, full_horizon_fraction 0
+    description: CACTO-SL-ks1000 with the reference's sampling, full_horizon_fraction 0
     set:
+      - training.k_s=1000
       - training.full_horizon_fraction=0
 evaluation:
   region: hard                 # 176 initial states

@@ -6,7 +6,7 @@ description: Double integrator, Hard Region, shipped schedule; training.k_s = 0,
 base: ../../plugins/double_integrator.yaml
 out: runs/studies/di_ks_sweep
 seeds: [0, 1, 2]
-reference: ks1000             # the shipped default
+reference: ks10               # the shipped default (1000 before this sweep)
 variants:
   - name: ks0
     set: [training.k_s=0]
