@@ -192,8 +192,9 @@ class ExecutorSettings:
     )
     address: str = setting(
         "",
-        "the Ray cluster: `auto` (the one `ray start` began on this machine), `ray://host:10001`, or "
-        "empty for a Ray started inside the command",
+        "the Ray cluster: `auto` (the one `ray start` began on this machine, or `RAY_ADDRESS`), "
+        "`ray://host:10001`, or empty for a Ray of the command's own (never another one running on "
+        "the machine)",
         shown='""',
     )
     chunk: int = setting(

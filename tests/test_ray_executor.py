@@ -298,3 +298,26 @@ def test_a_chunk_that_is_not_a_count_is_refused(chunk: object) -> None:
         RayPool(load_config(TOY).problem_spec, 1, chunk=chunk)  # type: ignore[arg-type]
     result = CliRunner().invoke(app, ["config", "show", TOY, "--set", "executor.chunk=-1"])
     assert result.exit_code == 2 and "executor.chunk" in result.stderr
+
+
+def test_an_empty_address_starts_a_ray_of_its_own(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Ray joins RAY_ADDRESS or the last cluster started on the machine (another user's, a test's)
+    # for an address of None; "local" always starts a new one. The start itself is
+    # test_ray_inprocess.py's; here ray.init only records what it was asked.
+    import ray
+
+    asked: list[object] = []
+
+    def init(**kwargs: object) -> None:
+        asked.append(kwargs.get("address"))
+        raise ConnectionError("recorded")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", init)
+    from cacto_cli.errors import UserInputError
+
+    with pytest.raises(UserInputError, match=r"executor\.address"):
+        RayPool(load_config(TOY).problem_spec, 1).start()
+    with pytest.raises(UserInputError, match=r"executor\.address: no Ray cluster at 'auto'"):
+        RayPool(load_config(TOY).problem_spec, 1, address="auto").start()
+    assert asked == ["local", "auto"]

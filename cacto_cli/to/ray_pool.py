@@ -221,7 +221,9 @@ class RayPool:
             with _signal_handlers_kept():
                 try:
                     ray.init(
-                        address=self.address or None,
+                        # "local": a Ray of this command's own; for None, ray.init would join
+                        # RAY_ADDRESS or the last cluster started on this machine (anyone's).
+                        address=self.address or "local",
                         include_dashboard=False,
                         # The solvers' own output (to.print_level > 0) comes back to this terminal.
                         log_to_driver=self.spec.to.print_level > 0,

@@ -129,7 +129,10 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
     if ray is not None:
         started = time.perf_counter()
-        ray.init(num_cpus=3, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+        # "local": a Ray of its own, not the last cluster started on this machine (e.g. by tests).
+        ray.init(
+            address="local", num_cpus=3, include_dashboard=False, log_to_driver=False, logging_level="WARNING"
+        )
         print(f"ray {ray.__version__}: ray.init {time.perf_counter() - started:.1f} s")
 
     rates: dict[tuple[str, str, int], list[float]] = {}
