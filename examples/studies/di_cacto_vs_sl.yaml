@@ -13,7 +13,7 @@ seeds: [0, 1, 2, 3, 4]
 reference: CACTO-SL                           # P3 ratios are taken against this variant
 # summary.md's table of the TO episodes each median curve (with fallback) needs to first reach these
 # Hard-Region means (docs/results.md quotes it); without the key: levels chosen automatically.
-levels: [75, 60, 50]
+levels: [75, 60, 50, 30]
 variants:
   - name: CACTO-SL
     description: the shipped defaults (k_s 10, e_update 200, K 1000 -> 16000, 50k updates)
