@@ -114,12 +114,19 @@ def test_a_stored_config_accepts_the_hash_its_checkpoints_carry(tmp_path: Path, 
     assert "dt" not in run.settings.system.options
 
 
-# dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults).
+# dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults); the
+# double integrator's k_s after issue 16's sweep: with the old value set back, the rest must match.
+CHANGED_SINCE_V1 = {"double_integrator": {"training": {"k_s": 1000.0}}}
+
+
 @pytest.mark.parametrize("name", ["double_integrator", "single_integrator_1d", "quickstart"])
 def test_a_shipped_config_resolves_as_before(name: str) -> None:
     """A new run of a shipped config (task: section now) is the run its stored v1 resolution
-    describes: the same settings, the same hash."""
+    describes: the same settings, the same hash (with the defaults changed since set back)."""
     resolved = load_config(REPO / "plugins" / f"{name}.yaml").data
+    for section, values in CHANGED_SINCE_V1.get(name, {}).items():
+        assert all(resolved[section][key] != value for key, value in values.items())
+        resolved[section].update(values)
     stored = read_yaml(RESOLVED_V1 / f"{name}.yaml")
     assert resolved == load_resolved(stored).data
     assert run_config_hash(resolved) == run_config_hash(load_resolved(stored).data)
