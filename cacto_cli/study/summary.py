@@ -27,6 +27,11 @@ from cacto_cli.evaluation.curves import CurvePoint, curve_by_episodes
 P3_FRACTION = 0.1
 
 
+def first_reach(curve: Mapping[int, float | None], level: float) -> int | None:
+    """The first TO-episode count at which ``curve`` is at or below ``level`` (None: never)."""
+    return next((e for e, v in sorted(curve.items()) if v is not None and v <= level), None)
+
+
 def episodes_to_reach(curve: Mapping[int, float | None], fraction: float = P3_FRACTION) -> int | None:
     """TO episodes at which ``curve`` (episodes → mean cost, naive at 0) first comes within ``fraction``
     of its naive → final gap; None when the final value is not below the naive one (beyond round-off)."""
@@ -38,13 +43,7 @@ def episodes_to_reach(curve: Mapping[int, float | None], fraction: float = P3_FR
     # A gap within round-off of the naive value is no gain (as for a point, see IMPROVEMENT_RTOL).
     if not (math.isfinite(gap) and gap > IMPROVEMENT_RTOL * max(1.0, abs(naive))):
         return None
-    threshold = final + fraction * gap
-    return next(episodes for episodes, value in points if value <= threshold)
-
-
-def first_reach(curve: Mapping[int, float | None], level: float) -> int | None:
-    """The first TO-episode count at which ``curve`` is at or below ``level`` (None: never)."""
-    return next((e for e, v in sorted(curve.items()) if v is not None and v <= level), None)
+    return first_reach(curve, final + fraction * gap)
 
 
 # The automatic levels: these fractions of the reference variant's naive → final gap (1: its final value).
