@@ -136,6 +136,14 @@ class TrainingSettings:
     buffer_size: int = setting(65536, "replay-buffer capacity (records)", POSITIVE)
     lr_critic: float = setting(5e-4, "Adam learning rate of the critic", POSITIVE, "5e-04")
     lr_actor: float = setting(1e-3, "Adam learning rate of the actor", POSITIVE, "1e-03")
+    lr_schedule: Literal["constant", "cosine"] = setting(
+        "constant",
+        "both learning rates over the run: `constant`, or `cosine` from `lr_critic` and `lr_actor` "
+        "down to `lr_final` of them at `max_updates`; see [Learning-rate schedule](#learning-rate-schedule)",
+    )
+    lr_final: float = setting(
+        0.1, "cosine schedule: the fraction of each initial learning rate reached at `max_updates`", FRACTION
+    )
     tau: float = setting(1e-3, "target critic soft update", UNIT_INTERVAL, "1e-03")
     td_steps: int = setting(50, "L: steps of the TD(L) critic target", NON_NEGATIVE)
     monte_carlo: bool = setting(False, "critic target: the full cost-to-go instead of TD(L)")
@@ -267,6 +275,8 @@ HASHED_WHEN_CHANGED_KEYS = (
     ("training", "biased_sampling"),
     ("training", "biased_candidates"),
     ("training", "biased_score"),
+    ("training", "lr_schedule"),
+    ("training", "lr_final"),
 )
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import io
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -40,6 +41,8 @@ QUIET = Reporter(quiet=True)
 LOSS_TERMS = ["training.prioritized=true", "training.reg_l1=1e-4", "training.reg_l2=1e-3"]
 COMPILED = [*TINY_TOY, *LOSS_TERMS, "training.compile=true"]
 EAGER = [*TINY_TOY, *LOSS_TERMS, "training.compile=false"]
+# A learning rate that changes at every update (training.lr_schedule), down to 5 % at 30 updates.
+COSINE = ["training.lr_schedule=cosine", "training.lr_final=0.05", "training.max_updates=30"]
 needs_compiler = pytest.mark.skipif(
     compiled_module.find_cpp_compiler()[0] is None, reason="no working C++ compiler for torch.compile"
 )
@@ -115,6 +118,31 @@ def test_compiled_update_agrees_with_the_eager_update_over_30_steps(tmp_path: Pa
                 assert relative_deviation(s_e[key], s_c[key]) < 1e-5, (name, key)
 
 
+@needs_compiler
+def test_a_cosine_schedule_runs_on_one_compiled_graph_and_agrees_with_eager(tmp_path: Path) -> None:
+    eager = new_trainer(load_config(TOY, [*EAGER, *COSINE]), tmp_path / "eager", 4, QUIET)
+    compiled = new_trainer(load_config(TOY, [*COMPILED, *COSINE]), tmp_path / "compiled", 4, QUIET)
+    graphs_before = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+    with torch._dynamo.config.patch(error_on_recompile=True):  # a recompilation raises
+        for step, (batch, weights) in enumerate(random_batches(eager, 30, seed=8)):
+            expected_lr = 5e-4 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * step / 30)))
+            for trainer in (eager, compiled):
+                trainer.counters.updates = step  # what run_updates counts before this update
+                trainer.schedule_learning_rates()
+                assert trainer.critic_optimizer.param_groups[0]["lr"] == pytest.approx(expected_lr, rel=1e-12)
+            stats_e, td_e = eager.network_update(batch, weights)
+            stats_c, td_c = compiled.network_update(batch, weights)
+            for name in ("value_loss", "gradient_loss", "actor_loss"):
+                assert getattr(stats_c, name) == pytest.approx(getattr(stats_e, name), rel=1e-5, abs=1e-7)
+            assert relative_deviation(td_e, td_c) < 1e-5, step
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] - graphs_before == 1
+    assert compiled.compiled_update is not None  # no fallback to the eager update on the way
+    for name in ("actor", "critic", "target_critic"):
+        state_e, state_c = getattr(eager, name).state_dict(), getattr(compiled, name).state_dict()
+        for key in state_e:
+            assert relative_deviation(state_e[key], state_c[key]) < 1e-5, (name, key)
+
+
 def weights_of(path: Path) -> dict[str, torch.Tensor]:
     checkpoint = load_checkpoint(path)
     out = {}
@@ -132,10 +160,14 @@ def weights_of(path: Path) -> dict[str, torch.Tensor]:
 
 
 @needs_compiler
-def test_compiled_run_resumes_bit_identically(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("schedule", [[], ["training.lr_schedule=cosine"]], ids=["constant", "cosine"])
+def test_compiled_run_resumes_bit_identically(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, schedule: list[str]
+) -> None:
     straight, split, killed = tmp_path / "straight", tmp_path / "split", tmp_path / "killed"
     reporter, printed = recording_reporter()
-    start_training(TOY, straight, seed=6, overrides=COMPILED, reporter=reporter)
+    options = [*COMPILED, *schedule]
+    start_training(TOY, straight, seed=6, overrides=options, reporter=reporter)
     lines = printed.getvalue()
     assert "training.compile: true, the network update is compiled" in lines
     assert "compiling the network update" in lines and "network update compiled in" in lines
@@ -150,7 +182,7 @@ def test_compiled_run_resumes_bit_identically(tmp_path: Path, monkeypatch: pytes
         return path
 
     monkeypatch.setattr(trainer_module.Trainer, "save", save_and_snapshot)
-    first = start_training(TOY, split, seed=6, overrides=COMPILED, iterations=1, reporter=QUIET)
+    first = start_training(TOY, split, seed=6, overrides=options, iterations=1, reporter=QUIET)
     assert first.updates == 15
     assert start_training(None, resume=split, reporter=QUIET).updates == 40
     assert start_training(None, resume=killed, reporter=QUIET).updates == 40

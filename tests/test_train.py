@@ -74,10 +74,23 @@ def _weights(path: Path) -> dict[str, torch.Tensor]:
     return out
 
 
-def test_resume_equals_uninterrupted_run(tmp_path: Path) -> None:
+def without_timings(row: dict[str, object]) -> dict[str, object]:
+    """A metrics row without its wall times, which differ between two runs of the same computation."""
+    return {k: v for k, v in row.items() if not k.startswith("seconds_") and k != "ms_per_update"}
+
+
+# A cosine learning-rate schedule changes the rate at every update; a resumed run must follow it.
+SCHEDULES = pytest.mark.parametrize(
+    "schedule", [[], ["training.lr_schedule=cosine"]], ids=["constant", "cosine"]
+)
+
+
+@SCHEDULES
+def test_resume_equals_uninterrupted_run(tmp_path: Path, schedule: list[str]) -> None:
     straight, split = tmp_path / "straight", tmp_path / "split"
-    start_training(Path(TOY), straight, seed=5, overrides=TINY, reporter=QUIET)
-    first = start_training(Path(TOY), split, seed=5, overrides=TINY, iterations=1, reporter=QUIET)
+    options = [*TINY, *schedule]
+    start_training(Path(TOY), straight, seed=5, overrides=options, reporter=QUIET)
+    first = start_training(Path(TOY), split, seed=5, overrides=options, iterations=1, reporter=QUIET)
     assert not first.finished and first.updates == 15
     second = start_training(None, resume=split, reporter=QUIET)
     assert second.finished and second.updates == 40
@@ -93,12 +106,15 @@ def test_resume_equals_uninterrupted_run(tmp_path: Path) -> None:
     lines_b = [json.loads(x) for x in (split / "metrics.jsonl").read_text().splitlines()]
     assert [r["updates"] for r in lines_a] == [r["updates"] for r in lines_b]
     assert lines_a[-1]["critic_value_loss"] == lines_b[-1]["critic_value_loss"]
+    assert [without_timings(r) for r in lines_a] == [without_timings(r) for r in lines_b]
 
 
-def test_resume_mid_iteration_from_periodic_checkpoint(tmp_path: Path) -> None:
+@SCHEDULES
+def test_resume_mid_iteration_from_periodic_checkpoint(tmp_path: Path, schedule: list[str]) -> None:
     straight, cut = tmp_path / "straight", tmp_path / "cut"
-    start_training(Path(TOY), straight, seed=2, overrides=TINY, reporter=QUIET)
-    start_training(Path(TOY), cut, seed=2, overrides=TINY, reporter=QUIET)
+    options = [*TINY, *schedule]
+    start_training(Path(TOY), straight, seed=2, overrides=options, reporter=QUIET)
+    start_training(Path(TOY), cut, seed=2, overrides=options, reporter=QUIET)
     # Pretend the run was killed right after the checkpoint at update 30 (inside iteration 2).
     for path in (cut / "checkpoints").glob("*.h5"):
         if int(path.stem) > 30:

@@ -7,7 +7,8 @@ updated critic, the actor's Adam step with the L1/L2 gradient, and the soft targ
 networks' own ``forward`` methods are traced, so the graph follows whatever they compute.
 
 Both Adam steps read and write the optimizers' own state tensors (``exp_avg``, ``exp_avg_sq``,
-``step``) with the optimizers' hyperparameters, so checkpoints, resumes and a switch between the
+``step``) with the optimizers' hyperparameters (the learning rates read at each call, as tensors, so
+a schedule needs no new graph), so checkpoints, resumes and a switch between the
 compiled and the eager path all see the same optimizer state. Inductor generates C++ for the graph;
 its artifacts are cached on disk (:func:`compile_cache_dir`), so a later process with the same
 networks and settings loads them in seconds instead of compiling for about a minute.
@@ -155,7 +156,8 @@ def initialize_adam_state(optimizer: torch.optim.Optimizer) -> None:
                 state["exp_avg_sq"] = torch.zeros_like(parameter, memory_format=torch.preserve_format)
 
 
-def _adam_settings(optimizer: torch.optim.Optimizer) -> tuple[float, float, float, float]:
+def _adam_settings(optimizer: torch.optim.Optimizer) -> tuple[float, float, float]:
+    """(β1, β2, ε) of an optimizer's one parameter group; its learning rate is read at each call."""
     if len(optimizer.param_groups) != 1:
         raise ValueError("the compiled update expects one parameter group per optimizer")
     group = optimizer.param_groups[0]
@@ -165,17 +167,19 @@ def _adam_settings(optimizer: torch.optim.Optimizer) -> tuple[float, float, floa
     if unsupported:
         raise ValueError(f"the compiled update has no Adam variant with {', '.join(unsupported)}")
     beta1, beta2 = group["betas"]
-    return float(group["lr"]), float(beta1), float(beta2), float(group["eps"])
+    return float(beta1), float(beta2), float(group["eps"])
 
 
 def _adam_step(
     parameters: Sequence[torch.Tensor],
     gradients: list[torch.Tensor] | tuple[torch.Tensor, ...],
     state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
-    settings: tuple[float, float, float, float],
+    lr: torch.Tensor,
+    settings: tuple[float, float, float],
 ) -> None:
-    """torch.optim.Adam's update (no weight decay, no AMSGrad), in place on parameters and state."""
-    lr, beta1, beta2, eps = settings
+    """torch.optim.Adam's update (no weight decay, no AMSGrad), in place on parameters and state;
+    ``lr`` is a 0-d float64 tensor, so a new learning rate does not recompile the graph."""
+    beta1, beta2, eps = settings
     for parameter, gradient, (step, exp_avg, exp_avg_sq) in zip(parameters, gradients, state, strict=True):
         step.add_(1.0)
         count = step.double()
@@ -253,6 +257,13 @@ class CompiledUpdate:
         # The batch enters as a tuple in a fixed order, so one graph (and one cache entry) serves
         # any dict order.
         fields = tuple(batch[name] for name in RECORD_FIELDS)
+        # The optimizers' learning rates enter as a tensor (values, unlike Python floats, are not
+        # guarded), so a learning-rate schedule runs on the one graph.
+        learning_rates = torch.tensor(
+            [self.critic_optimizer.param_groups[0]["lr"], self.actor_optimizer.param_groups[0]["lr"]],
+            dtype=torch.float64,
+            device=critic_state[0][0].device,
+        )
         started = time.perf_counter()
         if not self.compiled:
             self.notice(
@@ -260,12 +271,12 @@ class CompiledUpdate:
                 f"seconds once cached in {self.cache_dir}) ..."
             )
         if self.compiled:
-            losses, td_errors = self._function(fields, weights, critic_state, actor_state)
+            losses, td_errors = self._function(fields, weights, critic_state, actor_state, learning_rates)
         else:
             # Tracing and code generation finish before the graph runs, so a failure here has
             # not touched the networks or the optimizers yet.
             try:
-                losses, td_errors = self._function(fields, weights, critic_state, actor_state)
+                losses, td_errors = self._function(fields, weights, critic_state, actor_state, learning_rates)
             except Exception as exc:  # dynamo, inductor and the C++ compiler raise many types
                 first_line = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
                 raise CompilationFailed(f"{type(exc).__name__}: {first_line[:300]}") from exc
@@ -286,6 +297,7 @@ class CompiledUpdate:
         weights: torch.Tensor | None,
         critic_state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
         actor_state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
+        learning_rates: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         batch = dict(zip(RECORD_FIELDS, fields, strict=True))
         critic_parameters = list(self.critic.parameters())
@@ -293,7 +305,7 @@ class CompiledUpdate:
         loss = critic_loss(self.critic, self.target_critic, batch, self.k_s, weights)
         critic_gradients = torch.autograd.grad(loss.total, critic_parameters)
         with torch.no_grad():
-            _adam_step(critic_parameters, critic_gradients, critic_state, self.critic_adam)
+            _adam_step(critic_parameters, critic_gradients, critic_state, learning_rates[0], self.critic_adam)
 
         non_terminal = (~batch["terminal"]).to(batch["state"].dtype)
         q_values = translated_q_values(
@@ -307,7 +319,7 @@ class CompiledUpdate:
                     g + self.reg_l1 * torch.sign(p) + (2.0 * self.reg_l2) * p
                     for p, g in zip(actor_parameters, actor_gradients, strict=True)
                 ]
-            _adam_step(actor_parameters, actor_gradients, actor_state, self.actor_adam)
+            _adam_step(actor_parameters, actor_gradients, actor_state, learning_rates[1], self.actor_adam)
             soft_update(self.target_critic, self.critic, self.tau)
         losses = torch.stack([loss.value_loss, loss.gradient_loss, q_loss]).detach()
         return losses, loss.td_errors

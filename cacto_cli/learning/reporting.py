@@ -28,6 +28,11 @@ ROW_COLUMNS = (
     ("seconds_updates", "update s", "{:.1f}"),
     ("ms_per_update", "ms/upd", "{:.2f}"),
 )
+# Shown only in the rows that have them: the learning rates of a schedule (training.lr_schedule).
+OPTIONAL_COLUMNS = (
+    ("lr_critic", "lr critic", "{:.3g}"),
+    ("lr_actor", "lr actor", "{:.3g}"),
+)
 
 
 def _fmt(value: Any, pattern: str) -> str:
@@ -67,12 +72,13 @@ class Reporter:
         """The one-row summary of an iteration."""
         if self.quiet:
             return
+        columns = (*ROW_COLUMNS, *(column for column in OPTIONAL_COLUMNS if column[0] in record))
         if self.interactive:
             table = Table(box=None, pad_edge=False)
-            for _key, title, _pattern in ROW_COLUMNS:
+            for _key, title, _pattern in columns:
                 table.add_column(title, justify="right")
-            table.add_row(*(_fmt(record.get(key), pattern) for key, _title, pattern in ROW_COLUMNS))
+            table.add_row(*(_fmt(record.get(key), pattern) for key, _title, pattern in columns))
             self.console.print(table)
         else:
-            parts = [f"{key}={_fmt(record.get(key), pattern)}" for key, _title, pattern in ROW_COLUMNS]
+            parts = [f"{key}={_fmt(record.get(key), pattern)}" for key, _title, pattern in columns]
             self.console.print(" ".join(parts), markup=False, soft_wrap=True)

@@ -32,6 +32,7 @@ from cacto_cli.learning.biased_sampling import (
 )
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
+from cacto_cli.learning.lr_schedule import learning_rate, lr_factor, set_learning_rate
 from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
@@ -239,6 +240,7 @@ class Trainer:
         )
         self.compiled_update = self.build_compiled_update()
         self.counters = Counters()
+        self.schedule_learning_rates()
         self.metrics = MetricsLog(run.metrics_path)
         self.stop_signal: int | None = None
         self.block: list[UpdateStats] = []
@@ -271,6 +273,27 @@ class Trainer:
             reg_l2=self.settings.reg_l2,
             notice=self.reporter.line,
         )
+
+    def schedule_learning_rates(self) -> None:
+        """Give both optimizers the learning rates of the next update, lr(updates done)
+        (``training.lr_schedule``); a constant schedule leaves them as they are."""
+        settings = self.settings
+        if settings.lr_schedule == "constant":
+            return
+        factor = lr_factor(
+            settings.lr_schedule, self.counters.updates, settings.max_updates, settings.lr_final
+        )
+        set_learning_rate(self.critic_optimizer, settings.lr_critic * factor)
+        set_learning_rate(self.actor_optimizer, settings.lr_actor * factor)
+
+    def learning_rates(self) -> dict[str, float]:
+        """The learning rates the optimizers hold, for the metrics (none with a constant schedule)."""
+        if self.settings.lr_schedule == "constant":
+            return {}
+        return {
+            "lr_critic": learning_rate(self.critic_optimizer),
+            "lr_actor": learning_rate(self.actor_optimizer),
+        }
 
     def network_update(
         self, batch: dict[str, torch.Tensor], weights: torch.Tensor | None
@@ -374,6 +397,7 @@ class Trainer:
         checkpoint.restore_optimizers(self.actor_optimizer, self.critic_optimizer)
         known = set(asdict(Counters()))
         self.counters = Counters(**{k: v for k, v in checkpoint.counters.items() if k in known})
+        self.schedule_learning_rates()  # from the counter: max_updates may have changed on resume
         self.settle_buffer(checkpoint.buffer_digest)
         buffer = ReplayBuffer.load(self.run.buffer_path)
         if buffer.total_added != self.counters.buffer_total_added:
@@ -539,6 +563,7 @@ class Trainer:
                 self.block.append(stats)
                 self.counters.updates += 1
                 self.counters.updates_in_iteration += 1
+                self.schedule_learning_rates()
                 advance(1)
                 if (
                     self.counters.updates % checkpoint_every == 0
@@ -579,6 +604,7 @@ class Trainer:
             to_failures=self.counters.to_failures,
             updates=self.counters.updates,
             buffer_size=self.buffer.size,
+            **self.learning_rates(),
         )
         self.counters.iteration += 1
         self.counters.to_done = 0

@@ -5,7 +5,8 @@
 # worse than the naive warm start; keep a lever only where its three seeds show it.
 description: >-
   Double integrator, Hard Region, shipped schedule: the defaults against biased initial-state
-  sampling, a bounded actor, larger batches and prioritized replay.
+  sampling, a bounded actor, larger batches, prioritized replay and a cosine learning-rate
+  schedule (alone and with larger batches).
 base: ../../plugins/double_integrator.yaml
 out: runs/studies/di_warm_start_levers
 seeds: [0, 1, 2]
@@ -26,6 +27,12 @@ variants:
   - name: prioritized
     description: prioritized experience replay
     set: [training.prioritized=true]
+  - name: lr-cosine
+    description: both learning rates on a cosine from their defaults down to 10 % at max_updates
+    set: [training.lr_schedule=cosine]
+  - name: batch-512-lr-cosine
+    description: batches of 512 records and the cosine learning-rate schedule
+    set: [training.batch_size=512, training.lr_schedule=cosine]
 evaluation:
   region: hard
   warm_start: both
