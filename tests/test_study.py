@@ -244,10 +244,10 @@ def test_a_stopped_study_exits_130_or_143_with_the_command_to_continue(
 
     path = write_study(tmp_path)
 
-    def stopped_in_training(spec: Any, *_args: Any) -> StudyOutcome:
+    def stopped_in_training(spec: Any, *_args: Any, **_kwargs: Any) -> StudyOutcome:
         return StudyOutcome(spec, [], [], stopped_by_signal=signal.SIGTERM, stopped_in=tmp_path / "run")
 
-    def interrupted_in_an_evaluation(*_args: Any) -> StudyOutcome:
+    def interrupted_in_an_evaluation(*_args: Any, **_kwargs: Any) -> StudyOutcome:
         raise KeyboardInterrupt
 
     monkeypatch.setattr(command, "run_study", stopped_in_training)
@@ -272,6 +272,36 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path: Path) -> None:
         ("CACTO", 1, "train, 40 updates"),
     ]
     assert not (tmp_path / "out").exists()
+
+
+def test_no_train_reports_an_unfinished_run_and_trains_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import cacto_cli.learning.trainer as trainer
+
+    def refuse(*_args: Any, **_kwargs: Any) -> None:
+        raise AssertionError("--no-train trained a run")
+
+    monkeypatch.setattr(trainer, "train", refuse)
+    path = write_study(tmp_path)
+    spec = load_study(path)
+    unstarted = spec.run_path(spec.variants[0], 0)
+    RunDir.create(unstarted, spec.variants[0].settings_for(0, "test")).release()  # config, no checkpoint
+    before = sorted(p.name for p in unstarted.iterdir())
+    planned = CliRunner().invoke(app, ["study", str(path), "--no-train", "--dry-run", "--json"])
+    assert planned.exit_code == 0, planned.output
+    actions = {(p["variant"], p["seed"]): p["action"] for p in json.loads(planned.stdout)["planned"]}
+    assert set(actions.values()) == {"not trained (--no-train)"}
+    result = CliRunner().invoke(app, ["study", str(path), "--no-train", "--json"])
+    assert result.exit_code == 0, result.output
+    record = json.loads(result.stdout)
+    assert record["trained"] == [] and record["runs"] == [] and record["train"] is False
+    assert [v["runs"] for v in record["variants"]] == [0, 0]
+    assert sorted(p.name for p in unstarted.iterdir()) == before
+    assert not spec.run_path(spec.variants[1], 0).exists()
+    both = CliRunner().invoke(app, ["study", str(path), "--no-train", "--only", "SL"])
+    assert both.exit_code == 2 and len(both.stderr.strip().splitlines()) == 1
+    assert "--no-train trains none" in both.stderr
 
 
 def test_p3_and_the_levels_on_hand_made_median_curves() -> None:

@@ -28,6 +28,7 @@ def study(
     workers: int | None = None,
     dry_run: bool = False,
     out: Path | None = None,
+    train: bool = True,
 ) -> StudyOutcome:
     """Read and check the study file, then run it (or, with ``dry_run``, plan it)."""
     # The study package pulls in training and evaluation (torch): load it only when a study runs,
@@ -35,7 +36,7 @@ def study(
     from cacto_cli.study.runner import run_study
     from cacto_cli.study.spec import load_study
 
-    return run_study(load_study(path, out), only, workers, dry_run)
+    return run_study(load_study(path, out), only, workers, dry_run, train=train)
 
 
 def _plan_table(outcome: StudyOutcome) -> Table:
@@ -43,7 +44,8 @@ def _plan_table(outcome: StudyOutcome) -> Table:
     for column in ("variant", "seed", "run directory", "training"):
         table.add_column(column)
     for planned in outcome.plans:
-        action = planned.action() if planned.variant in outcome.selected else "not selected (--only)"
+        not_trained = "not selected (--only)" if outcome.train else outcome.not_trained
+        action = planned.action() if planned.variant in outcome.selected else not_trained
         table.add_row(planned.variant, str(planned.seed), str(planned.path), action)
     return table
 
@@ -73,6 +75,11 @@ def study_command(
     dry_run: bool = typer.Option(
         False, "--dry-run", help="List what would be trained and evaluated; run nothing."
     ),
+    no_train: bool = typer.Option(
+        False,
+        "--no-train",
+        help="Train nothing (an unfinished run stays as it is): evaluate and summarize the finished runs.",
+    ),
     out: Path | None = typer.Option(None, "--out", help="Study directory (default: the file's out)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary (or the plan) as JSON."),
     verbose: bool = typer.Option(
@@ -89,7 +96,7 @@ def study_command(
     set_verbose(verbose)
     again = f"cacto study {path}" + (f" --out {out}" if out is not None else "")
     try:
-        outcome = run_command(study, path, list(only or []), workers, dry_run, out)
+        outcome = run_command(study, path, list(only or []), workers, dry_run, out, not no_train)
     except KeyboardInterrupt as exc:  # outside training (an evaluation): what was solved is cached
         typer.echo(f"study stopped; continue with: {again}", err=True)
         raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cacto_cli.errors import UserInputError
 from cacto_cli.evaluation.curves import CurvePoint, compare_rows
 from cacto_cli.evaluation.outputs import write_compare
 from cacto_cli.files import ensure_dir
@@ -56,6 +57,12 @@ class StudyOutcome:
     files: dict[str, Path] = field(default_factory=dict)
     stopped_by_signal: int | None = None
     stopped_in: Path | None = None
+    train: bool = True  # False: --no-train, nothing is trained whatever the variant
+
+    @property
+    def not_trained(self) -> str:
+        """What happens to a run of a variant that is not selected, in words."""
+        return "not selected" if self.train else "not trained (--no-train)"
 
     def record(self) -> dict[str, Any]:
         """The summary as plain data (summary.json, ``--json``)."""
@@ -70,6 +77,7 @@ class StudyOutcome:
             "checkpoints": evaluation.checkpoints.describe(),
             "reference": self.spec.reference,
             "dry_run": self.dry_run,
+            "train": self.train,
             "planned": [
                 {
                     "variant": p.variant,
@@ -77,7 +85,7 @@ class StudyOutcome:
                     "run_dir": str(p.path),
                     "state": p.state,
                     "updates": p.updates,
-                    "action": p.action() if p.variant in self.selected else "not selected",
+                    "action": p.action() if p.variant in self.selected else self.not_trained,
                 }
                 for p in self.plans
             ],
@@ -106,21 +114,27 @@ def run_study(
     dry_run: bool = False,
     reporter: Reporter | None = None,
     progress: str = "auto",
+    train: bool = True,
 ) -> StudyOutcome:
     """Train, evaluate and summarize a study (see the module docstring); ``only``: train only these
-    variants (the evaluation and the summary still cover every finished run)."""
+    variants (the evaluation and the summary still cover every finished run); ``train=False``: train
+    nothing, only evaluate and summarize the finished runs."""
     reporter = reporter or Reporter()
     if workers is not None:
         check_workers(workers)
+    if only and not train:
+        raise UserInputError("--only names the variants to train; --no-train trains none: give one of them")
     selected = [spec.variant(name).name for name in only] if only else [v.name for v in spec.variants]
+    if not train:
+        selected = []
     if dry_run:
-        return StudyOutcome(spec, plan_runs(spec), selected, dry_run=True)
+        return StudyOutcome(spec, plan_runs(spec), selected, dry_run=True, train=train)
     # Every run directory and the training settings checked before the study directory is created.
     _check_training_possible(spec, plan_runs(spec), selected)
     out = ensure_dir(spec.out)
     with study_lock(out):
         # Planned again under the lock: another invocation may have moved the runs on meanwhile.
-        outcome = StudyOutcome(spec, plan_runs(spec), selected)
+        outcome = StudyOutcome(spec, plan_runs(spec), selected, train=train)
         outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
         evaluations = _train_and_evaluate(outcome, workers, reporter, progress)
         if outcome.stopped_by_signal is None:
