@@ -229,6 +229,13 @@ def test_one_study_at_a_time_per_directory_and_a_stale_lock_is_taken_over(tiny_s
     result = CliRunner().invoke(app, ["study", str(tiny_study["path"])])
     assert result.exit_code == 2
     assert f"another cacto study (pid {os.getppid()}) is running" in result.stderr
+    # One that trains nothing runs beside it (from the caches) and leaves its lock alone.
+    beside = CliRunner().invoke(app, ["study", str(tiny_study["path"]), "--no-train", "--json"])
+    assert beside.exit_code == 0, beside.output
+    record = json.loads(beside.stdout)
+    assert record["trained"] == [] and len(record["runs"]) == 4 and record["train"] is False
+    assert {p["action"] for p in record["planned"]} == {"finished (40 updates): skip training"}
+    assert lock.read_text() == f"{os.getppid()}\n"
     dead = subprocess.Popen(["true"])
     dead.wait()
     lock.write_text(f"{dead.pid}\n")  # its process is gone: the lock is stale
@@ -266,8 +273,8 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     record = json.loads(result.stdout)
     assert [(p["variant"], p["seed"], p["action"]) for p in record["planned"]] == [
-        ("SL", 0, "not selected"),
-        ("SL", 1, "not selected"),
+        ("SL", 0, "not selected (--only)"),
+        ("SL", 1, "not selected (--only)"),
         ("CACTO", 0, "train, 40 updates"),
         ("CACTO", 1, "train, 40 updates"),
     ]
@@ -291,7 +298,7 @@ def test_no_train_reports_an_unfinished_run_and_trains_nothing(
     planned = CliRunner().invoke(app, ["study", str(path), "--no-train", "--dry-run", "--json"])
     assert planned.exit_code == 0, planned.output
     actions = {(p["variant"], p["seed"]): p["action"] for p in json.loads(planned.stdout)["planned"]}
-    assert set(actions.values()) == {"not trained (--no-train)"}
+    assert set(actions.values()) == {"not trained (--no-train), left out of the summary"}
     result = CliRunner().invoke(app, ["study", str(path), "--no-train", "--json"])
     assert result.exit_code == 0, result.output
     record = json.loads(result.stdout)

@@ -44,9 +44,7 @@ def _plan_table(outcome: StudyOutcome) -> Table:
     for column in ("variant", "seed", "run directory", "training"):
         table.add_column(column)
     for planned in outcome.plans:
-        not_trained = "not selected (--only)" if outcome.train else outcome.not_trained
-        action = planned.action() if planned.variant in outcome.selected else not_trained
-        table.add_row(planned.variant, str(planned.seed), str(planned.path), action)
+        table.add_row(planned.variant, str(planned.seed), str(planned.path), outcome.action_of(planned))
     return table
 
 

@@ -8,6 +8,7 @@ whole from the runs (never appended to).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Sequence
@@ -59,10 +60,12 @@ class StudyOutcome:
     stopped_in: Path | None = None
     train: bool = True  # False: --no-train, nothing is trained whatever the variant
 
-    @property
-    def not_trained(self) -> str:
-        """What happens to a run of a variant that is not selected, in words."""
-        return "not selected" if self.train else "not trained (--no-train)"
+    def action_of(self, planned: PlannedRun) -> str:
+        """What this invocation does with a run, in words: a finished run is only evaluated, and
+        one of a variant that is not selected (``--only``, ``--no-train``) is left as it is."""
+        if planned.variant in self.selected or planned.state == FINISHED:
+            return planned.action()
+        return "not selected (--only)" if self.train else "not trained (--no-train), left out of the summary"
 
     def record(self) -> dict[str, Any]:
         """The summary as plain data (summary.json, ``--json``)."""
@@ -85,7 +88,7 @@ class StudyOutcome:
                     "run_dir": str(p.path),
                     "state": p.state,
                     "updates": p.updates,
-                    "action": p.action() if p.variant in self.selected else self.not_trained,
+                    "action": self.action_of(p),
                 }
                 for p in self.plans
             ],
@@ -132,7 +135,10 @@ def run_study(
     # Every run directory and the training settings checked before the study directory is created.
     _check_training_possible(spec, plan_runs(spec), selected)
     out = ensure_dir(spec.out)
-    with study_lock(out):
+    # The lock keeps two invocations from training the same runs; one that trains none may run
+    # beside a training one (every file either writes is replaced atomically, and the evaluation
+    # caches are per checkpoint), e.g. to summarize a study while its last runs train.
+    with study_lock(out) if train else contextlib.nullcontext(out):
         # Planned again under the lock: another invocation may have moved the runs on meanwhile.
         outcome = StudyOutcome(spec, plan_runs(spec), selected, train=train)
         outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
