@@ -12,6 +12,7 @@ import csv
 import os
 import signal
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -221,6 +222,65 @@ def test_a_solve_past_max_seconds_ends_its_actor_and_a_new_one_serves(cluster: o
     assert "to.max_seconds = 1.5 s" in results[1].message
 
 
+def test_a_call_of_several_problems_keeps_the_per_problem_time_limit(
+    cluster: object, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    spec = load_config(DI, ["task.horizon=20", "to.max_seconds=2"]).problem_spec
+
+    class StallingWorker(RayWorker):  # defined here, so Ray ships it to the actors by value
+        """Sleeps an hour on x0 = 123 (a stuck solve) and 2.5 s before solving x0 = 77."""
+
+        def __init__(self, spec: object) -> None:
+            super().__init__(spec)  # type: ignore[arg-type]
+            assert self.worker is not None
+            run = self.worker.run
+
+            def run_or_stall(task: OCPTask, with_vx: bool) -> object:
+                first = float(task.x_init[0])
+                time.sleep({123.0: 3600.0, 77.0: 2.5}.get(first, 0.0))
+                return run(task, with_vx)
+
+            self.worker.run = run_or_stall  # type: ignore[method-assign]
+
+    monkeypatch.setattr(ray_pool, "RayWorker", StallingWorker)
+    starts = (4.0, 123.0, 6.0, 8.0, 5.0, 7.0)
+    tasks = [OCPTask(np.array([x, 1.0, 0.0, 0.0]), 20) for x in starts]
+    with TOPool(spec, 1, progress="off") as pool:
+        expected = pool.solve_all(tasks, value_gradients=False)
+
+    def same_as_local(results: list, but: int) -> None:
+        for i, (r, e) in enumerate(zip(results, expected, strict=True)):
+            if i != but:
+                assert r.success and r.total_cost == e.total_cost and np.array_equal(r.states, e.states)
+
+    with RayPool(spec, 1, chunk=4, progress="off") as pool:
+        # Calls that end after their first problem: the unstarted rest is queued again.
+        monkeypatch.setattr(ray_pool, "CALL_SECONDS", 0.0)
+        plain = pool.solve_all(tasks[:1] + tasks[2:], value_gradients=False)
+        same_as_local([plain[0], None, *plain[1:]], but=1)
+        # A solve that ends past to.max_seconds inside a call is a timeout; the actor keeps serving.
+        monkeypatch.setattr(ray_pool, "CALL_SECONDS", 10.0)
+        before = set(pool.worker_pids)
+        slow = pool.solve_all([tasks[0], OCPTask(np.array([77.0, 1.0, 0.0, 0.0]), 20), tasks[2]])
+        assert [r.status == TIMEOUT_STATUS for r in slow] == [False, True, False]
+        assert "to.max_seconds = 2 s; it took 2." in slow[1].message and slow[1].wall_time == 2
+        assert slow[0].total_cost == expected[0].total_cost and slow[2].total_cost == expected[2].total_cost
+        assert set(pool.worker_pids) == before and pool.last_phase.timeouts == 1
+        # A stuck solve in a call of four: the call runs past its limit, its problems go again one
+        # per call, and the stuck one alone times out, named as with the local pool.
+        monkeypatch.setattr(ray_pool, "CALL_SECONDS", 0.5)
+        started = time.perf_counter()
+        results = pool.solve_all(tasks, value_gradients=False)
+        elapsed = time.perf_counter() - started
+        assert pool.worker_pids and not set(pool.worker_pids) & before  # ended and replaced
+        assert pool.last_phase.timeouts == 1 and pool.last_phase.worker_deaths == 0
+        assert pool.last_phase.failed == 1 and pool.last_phase.solved == 5
+    assert [r.status == TIMEOUT_STATUS for r in results] == [False, True, False, False, False, False]
+    assert "to.max_seconds = 2 s; its worker was ended" in results[1].message
+    same_as_local(results, but=1)
+    assert elapsed < 60  # two limits and two actor starts, not the hour the stuck solve sleeps
+
+
 def test_all_actors_lost_ends_the_phase_with_workers_lost(
     cluster: object, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -288,6 +348,11 @@ def test_auto_chunk_batches_a_long_queue_and_sends_single_problems_at_its_end() 
     assert auto_chunk(30, 2) == 5  # a third of each actor's share
     assert [auto_chunk(p, 2) for p in (5, 1, 0)] == [1, 1, 1]  # the end of the phase: one per call
     assert auto_chunk(250, 0) == MAX_AUTO_CHUNK  # no actor started yet: never a division by zero
+    # Calls fill CALL_SECONDS (0.5 s) at the measured time per problem, at least one problem.
+    assert auto_chunk(176, 2, 0.025) == MAX_AUTO_CHUNK  # the double integrator's ~25 ms solves
+    assert auto_chunk(176, 2, 0.1) == 5
+    assert auto_chunk(250, 2, 1.66) == 1  # the car's: one per call
+    assert auto_chunk(30, 2, 0.01) == 5  # the queue still bounds it
 
 
 @pytest.mark.parametrize("chunk", [-1, 1.5, True])

@@ -3,18 +3,24 @@ cluster, for ``executor.kind: ray``.
 
 Each actor holds one CPU and the same worker as a local process (the problem built once from the
 :class:`~cacto_cli.settings.ProblemSpec`, its optimizer with the byte-budgeted solver cache), kept
-for the life of the pool, so across the phases of a training run. The driver sends an actor
-``executor.chunk`` problems per call (0: sized by the queue, see :func:`auto_chunk`), two calls deep
-so that an actor never waits for the driver,
-and the actor streams each result back as it is solved; the driver keeps the clock as the local pool
-does:
+for the life of the pool, so across the phases of a training run. The driver sends an actor a call
+of ``executor.chunk`` problems (0: sized by the queue and the measured solve time, see
+:func:`auto_chunk`), two calls deep so that an actor never waits for the driver. The actor solves a
+call's problems in turn on its main thread, starts none after :data:`CALL_SECONDS` (the rest come
+back unsolved and are queued again) and returns the call's results in one message: every message
+costs the driver and the actor's Ray threads CPU that, on a busy machine, the solves lose
+(docs/performance.md). The driver keeps the clock as the local pool does:
 
-- a solve that runs past ``to.max_seconds`` ends its actor (``ray.kill``), counts as failed with
-  status ``timeout``, the rest of the actor's problems go back to the queue and a new actor is
-  started in its place;
-- an actor that dies (its process killed, its node lost) has its problems resubmitted to the others
-  (the one it was solving once more, as locally), and a replacement is started, which Ray places
-  wherever a CPU is free; the phase line counts the loss;
+- a solve that runs past ``to.max_seconds`` counts as failed with status ``timeout``. A call of one
+  problem that runs past it ends its actor (``ray.kill``) and a new actor is started in its place.
+  A call of several problems has ``to.max_seconds`` after :data:`CALL_SECONDS` (no problem of it
+  starts later); past that its actor is ended and replaced, and the call's problems are sent again
+  one per call, so that the problem that is stuck is stuck alone and is the one that times out. A
+  solve that ends past ``to.max_seconds`` inside a call counts as a timeout too, as locally;
+- an actor that dies (its process killed, its node lost) has its problems resubmitted to the others,
+  the problems of the call it was working on one per call (the one it was solving once more, as
+  locally), and a replacement is started, which Ray places wherever a CPU is free; the phase line
+  counts the loss;
 - when no actor is left and none can be started within :data:`REPLACEMENT_SECONDS`, the phase
   raises :class:`~cacto_cli.to.runner.WorkersLost` (training writes a checkpoint and stops);
 - ``should_stop`` is polled a few times a second, as locally.
@@ -60,7 +66,11 @@ from cacto_cli.to.runner import (
 # Calls an actor holds at once: the one it works on and the next.
 _DEPTH = 2
 MAX_AUTO_CHUNK = 8
+#: Seconds after which an actor starts no new problem of a call; what an automatic call aims at.
+CALL_SECONDS = 0.5
 _POLL_SECONDS = 0.25
+# Weight of the latest call in the running estimate of an actor's seconds per problem.
+_ESTIMATE_WEIGHT = 0.3
 #: Seconds a phase waits for a replacement actor once none is working (a node coming back, an
 #: autoscaler adding one) before it gives up with WorkersLost.
 REPLACEMENT_SECONDS = 60.0
@@ -92,11 +102,16 @@ def _signal_handlers_kept() -> Iterator[None]:
                 signal.signal(sig, handler)
 
 
+def _timeout_message(max_seconds: float, what: str) -> str:
+    return f"the solve ran past to.max_seconds = {max_seconds:g} s; {what}"
+
+
 class RayWorker:
-    """The body of one Ray actor: the local pool's worker, answering streamed calls."""
+    """The body of one Ray actor: the local pool's worker, answering calls of several problems."""
 
     def __init__(self, spec: ProblemSpec) -> None:
         _keep_freed_memory()
+        self.max_seconds = spec.to.max_seconds
         self.error: tuple[int, str] | None = None
         try:
             self.worker: _Worker | None = _Worker(spec)
@@ -112,30 +127,44 @@ class RayWorker:
             return ("error", *self.error)
         return ("ready", self.worker.problem.n, self.worker.problem.m, os.getpid())
 
-    def solve(self, jobs: list[tuple[int, OCPTask]], with_vx: bool) -> Any:
-        """Yield (index, result) for each job as it is solved."""
+    def solve(
+        self, jobs: list[tuple[int, OCPTask]], with_vx: bool, call_seconds: float
+    ) -> tuple[list[tuple[int, SolveResult]], float]:
+        """Solve the jobs in turn, starting none once ``call_seconds`` have passed (at least one is
+        solved); (index, result) of those solved, in order, and the seconds the call took."""
         worker = self.worker
         assert worker is not None
+        n, m = worker.problem.n, worker.problem.m
+        started = time.perf_counter()
+        answered: list[tuple[int, SolveResult]] = []
         for index, task in jobs:
+            if answered and time.perf_counter() - started >= call_seconds:
+                break
+            begun = time.perf_counter()
             try:
                 result = worker.run(task, with_vx)
             except Exception as exc:  # a bug, not a solver failure: report it on the task, keep serving
-                n, m = worker.problem.n, worker.problem.m
                 result = _failed_result(task, n, m, "Worker_Error", repr(exc))
-            yield index, result
+            took = time.perf_counter() - begun
+            if took > self.max_seconds:  # locally its worker would have been ended at the limit
+                message = _timeout_message(self.max_seconds, f"it took {took:.1f} s")
+                result = _failed_result(task, n, m, TIMEOUT_STATUS, message)
+                result.wall_time = self.max_seconds
+            answered.append((index, result))
+        return answered, time.perf_counter() - started
 
 
 @dataclass
 class _Call:
-    """One call in flight on an actor: its result stream and the jobs not answered yet."""
+    """One call in flight on an actor: the reference to its answer and its jobs, in order."""
 
-    stream: Any
-    jobs: deque[_Job]
+    ref: Any
+    jobs: list[_Job]
 
 
 @dataclass
 class _Actor:
-    """One actor as the driver sees it (its head call's head job is being solved since ``head_started``)."""
+    """One actor as the driver sees it (its head call is being worked on since ``head_started``)."""
 
     handle: Any
     ready_ref: Any
@@ -151,16 +180,21 @@ class _Actor:
         return jobs
 
 
-def auto_chunk(pending: int, actors: int) -> int:
+def auto_chunk(pending: int, actors: int, seconds_per_problem: float | None = None) -> int:
     """Problems per call when ``executor.chunk`` is 0: a third of each actor's share of the queue,
-    between 1 and :data:`MAX_AUTO_CHUNK`.
+    between 1 and :data:`MAX_AUTO_CHUNK`, and no more than fill :data:`CALL_SECONDS` at the
+    measured ``seconds_per_problem`` (None: not measured yet).
 
-    Each call and each streamed result costs the driver about a millisecond of CPU, which on a busy
-    machine is taken from the actors; calls of several problems halve that (docs/performance.md).
+    Each call costs the driver and the actor's Ray threads about a millisecond of CPU, which on a
+    busy machine is taken from the solves; calls of several problems share it (docs/performance.md).
     Near the end of a phase the calls shrink to one problem, so no actor sits idle while another
-    still holds a queue of its own.
+    still holds a queue of its own; slow solves (a second each) go one per call, where a message
+    costs nothing against the solve and a stuck problem is noticed after ``to.max_seconds``.
     """
-    return max(1, min(MAX_AUTO_CHUNK, pending // (3 * max(1, actors))))
+    size = max(1, min(MAX_AUTO_CHUNK, pending // (3 * max(1, actors))))
+    if seconds_per_problem is not None and seconds_per_problem > 0:
+        size = min(size, max(1, int(CALL_SECONDS / seconds_per_problem)))
+    return size
 
 
 class RayPool:
@@ -198,6 +232,8 @@ class RayPool:
         self._owns_ray = False
         self._remote_class: Any = None
         self._actors: list[_Actor] = []
+        self._seconds_per_problem: float | None = None  # an actor's, measured over the calls
+        self._alone: set[int] = set()  # inputs of this phase sent one per call
 
     # -- life cycle ------------------------------------------------------------------------------
     def __enter__(self) -> RayPool:
@@ -310,6 +346,7 @@ class RayPool:
         with PhaseProgress(label, len(tasks), self.progress) as bar:
             book = PhaseBook(tasks, fallback, bar)
             self.last_phase = book.stats
+            self._alone = set()
             idle_since: float | None = None
             try:
                 while not book.done:
@@ -341,61 +378,83 @@ class RayPool:
     def _dispatch(self, book: PhaseBook, with_vx: bool) -> None:
         for actor in self._actors:
             while actor.ready and len(actor.calls) < _DEPTH and book.pending:
-                size = self.chunk or auto_chunk(len(book.pending), len(self._actors))
-                jobs = [book.pending.popleft() for _ in range(min(size, len(book.pending)))]
+                jobs = self._next_call(book)
                 if not actor.calls:
                     actor.head_started = time.perf_counter()
                 payload = [(job.index, job.task) for job in jobs]
-                stream = actor.handle.solve.options(num_returns="streaming").remote(payload, with_vx)
-                actor.calls.append(_Call(stream, deque(jobs)))
+                ref = actor.handle.solve.remote(payload, with_vx, CALL_SECONDS)
+                actor.calls.append(_Call(ref, jobs))
+
+    def _next_call(self, book: PhaseBook) -> list[_Job]:
+        """The jobs of the next call, from the head of the queue; a job sent alone goes alone."""
+        pending = book.pending
+        size = self.chunk or auto_chunk(len(pending), len(self._actors), self._seconds_per_problem)
+        jobs = [pending.popleft()]
+        if jobs[0].index in self._alone:
+            return jobs
+        while len(jobs) < size and pending and pending[0].index not in self._alone:
+            jobs.append(pending.popleft())
+        return jobs
+
+    def _deadline(self, actor: _Actor) -> float:
+        """When the actor's head call has run too long: ``to.max_seconds`` for one problem, that
+        after :data:`CALL_SECONDS` for several (no problem of the call starts later)."""
+        several = len(actor.calls[0].jobs) > 1
+        return actor.head_started + self.max_seconds + (CALL_SECONDS if several else 0.0)
 
     def _wait_and_read(self, book: PhaseBook) -> None:
-        """Wait for a result, an actor ready or the next deadline; handle what happened."""
+        """Wait for a call's answer, an actor ready or the next deadline; handle what happened."""
         ray = self._ray
         now = time.perf_counter()
         busy = [a for a in self._actors if a.calls]
         timeout = _POLL_SECONDS
         if busy:
-            timeout = max(0.0, min(timeout, *(a.head_started + self.max_seconds - now for a in busy)))
-        waitables = [a.calls[0].stream for a in busy] + [a.ready_ref for a in self._actors if not a.ready]
+            timeout = max(0.0, min(timeout, *(self._deadline(a) - now for a in busy)))
+        waitables = [a.calls[0].ref for a in busy] + [a.ready_ref for a in self._actors if not a.ready]
+        done: list[Any] = []
         if waitables:
-            ray.wait(waitables, num_returns=1, timeout=timeout)
+            done, _ = ray.wait(waitables, num_returns=1, timeout=timeout)
+            if done and len(waitables) > 1:  # every other answer already there, in the same look
+                done, _ = ray.wait(waitables, num_returns=len(waitables), timeout=0)
         else:
             time.sleep(timeout)
+        arrived = set(done)
         for position, actor in enumerate(list(self._actors)):
             if not actor.ready:
-                if ray.wait([actor.ready_ref], timeout=0)[0] and not self._take_ready(actor):
+                if actor.ready_ref in arrived and not self._take_ready(actor):
                     self._replace(position, actor)  # a replacement that died starting: try another
                 continue
-            if actor.calls and not self._read(actor, book):
+            if actor.calls and actor.calls[0].ref in arrived and not self._read(actor, book):
                 self._lose(position, actor, book)
         now = time.perf_counter()
         for position, actor in enumerate(list(self._actors)):
-            if actor.calls and now - actor.head_started > self.max_seconds:
+            if actor.calls and now > self._deadline(actor):
                 self._time_out(position, actor, book)
 
     def _read(self, actor: _Actor, book: PhaseBook) -> bool:
-        """Take every result the actor has streamed so far; False when the actor died."""
+        """Take the answer to the actor's head call; False when the actor died."""
         ray = self._ray
-        while actor.calls and ray.wait([actor.calls[0].stream], timeout=0)[0]:
-            call = actor.calls[0]
-            try:
-                ref = next(call.stream)
-                index, result = ray.get(ref)
-            except StopIteration:
-                actor.calls.popleft()
-                if call.jobs:
-                    return False  # the stream ended early: the actor went away between two results
-                continue
-            except ray.exceptions.RayTaskError as exc:
-                raise InternalFailure(f"a TO worker (Ray actor) failed: {exc}") from None
-            except ray.exceptions.RayError:
-                return False
-            job = call.jobs.popleft()
+        call = actor.calls[0]
+        try:
+            answered, seconds = ray.get(call.ref)
+        except ray.exceptions.RayTaskError as exc:
+            raise InternalFailure(f"a TO worker (Ray actor) failed: {exc}") from None
+        except ray.exceptions.RayError:
+            return False  # the call stays with the actor, whose jobs are resubmitted
+        actor.calls.popleft()
+        actor.head_started = time.perf_counter()
+        if not answered or len(answered) > len(call.jobs):
+            raise InternalFailure(f"a TO worker answered {len(answered)} of a call of {len(call.jobs)}")
+        for job, (index, result) in zip(call.jobs, answered, strict=False):
             if job.index != index:
                 raise InternalFailure(f"TO worker answered problem {index}, expected {job.index}")
-            actor.head_started = time.perf_counter()
             book.finish(job, result)
+        self._requeue(call.jobs[len(answered) :], book)  # not started within CALL_SECONDS
+        per_problem = seconds / len(answered)
+        estimate = self._seconds_per_problem
+        self._seconds_per_problem = (
+            per_problem if estimate is None else estimate + _ESTIMATE_WEIGHT * (per_problem - estimate)
+        )
         return True
 
     def _replace(self, position: int, old: _Actor) -> None:
@@ -408,12 +467,22 @@ class RayPool:
         for job in reversed(jobs):
             book.pending.appendleft(job)
 
+    def _split(self, jobs: list[_Job], rest: list[_Job], book: PhaseBook) -> None:
+        """Queue a call's jobs again, each to be sent alone (which of them held the actor is not
+        known), and ahead of ``rest``, the actor's other jobs."""
+        self._alone.update(job.index for job in jobs)
+        self._requeue(jobs + rest, book)
+
     def _time_out(self, position: int, actor: _Actor, book: PhaseBook) -> None:
+        head = actor.calls[0].jobs
         jobs = actor.take_jobs()
-        job, rest = jobs[0], jobs[1:]
-        self._requeue(rest, book)
         self._replace(position, actor)
-        message = f"the solve ran past to.max_seconds = {self.max_seconds:g} s; its worker was ended"
+        if len(head) > 1:  # one of them is stuck: each again alone, so that it times out alone
+            self._split(head, jobs[len(head) :], book)
+            return
+        job = jobs[0]
+        self._requeue(jobs[1:], book)
+        message = _timeout_message(self.max_seconds, "its worker was ended")
         result = _failed_result(job.task, self.n, self.m, TIMEOUT_STATUS, message)
         result.wall_time = self.max_seconds
         book.finish(job, result)
@@ -427,15 +496,19 @@ class RayPool:
                 f"TO workers (Ray actors) died {stats.worker_deaths} times in one phase; the TO phase "
                 "cannot finish"
             )
+        head = actor.calls[0].jobs if actor.calls else []
         jobs = actor.take_jobs()
         self._replace(position, actor)
         if not jobs:
             return
-        head, rest = jobs[0], jobs[1:]
+        if len(head) > 1:  # which of them it was solving is not known: each again alone
+            self._split(head, jobs[len(head) :], book)
+            return
+        job, rest = jobs[0], jobs[1:]
         self._requeue(rest, book)
-        head.deaths += 1
-        if head.deaths < 2:
-            book.pending.appendleft(head)  # once more: the actor may have been lost with its node
+        job.deaths += 1
+        if job.deaths < 2:
+            book.pending.appendleft(job)  # once more: the actor may have been lost with its node
             return
         message = "a TO worker died twice while solving this problem"
-        book.finish(head, _failed_result(head.task, self.n, self.m, WORKER_DIED_STATUS, message))
+        book.finish(job, _failed_result(job.task, self.n, self.m, WORKER_DIED_STATUS, message))
