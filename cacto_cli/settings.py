@@ -207,7 +207,8 @@ class ExecutorSettings:
     )
     chunk: int = setting(
         0,
-        "`ray`: problems sent to an actor in one call; 0: by the queue (up to 8, one near the end)",
+        "`ray`: problems sent to an actor in one call, answered in one message (none started after "
+        "0.5 s of the call); 0: by the queue and the solve time (up to 8, one near the end)",
         NON_NEGATIVE,
     )
 

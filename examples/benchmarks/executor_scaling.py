@@ -113,7 +113,9 @@ def main() -> None:
     )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--chunk", type=int, default=0, help="executor.chunk of Ray (0: by the queue)")
+    parser.add_argument(
+        "--chunk", type=int, default=0, help="executor.chunk of Ray (0: by the queue and the solve time)"
+    )
     parser.add_argument("--no-ray", action="store_true", help="local pools only")
     parser.add_argument("--ms-per-update", type=float, default=1.51, help="model: car update, compiled")
     parser.add_argument("--rollout-seconds", type=float, default=1.0, help="model: rollouts of a car phase")
