@@ -126,6 +126,13 @@ class TrainingSettings:
         "biased sampling: `disagreement` of the critic's V(x, t0) with the cost of the actor's "
         "rollout from there, or `value_gradient`, the critic's slope ‖s ⊙ ∇ₓV‖",
     )
+    compare_naive: float = setting(
+        0.0,
+        "share of each TO phase's policy-warm-started problems (after the first phase) solved again "
+        "from the naive warm start, the lower-cost solution going into the buffer; 0: off; see "
+        "[The naive warm start as a challenger](#the-naive-warm-start-as-a-challenger)",
+        FRACTION,
+    )
     updates_per_iteration: tuple[int, ...] = setting(
         [1000, 4000, 7000, 10000, 13000, 16000],
         "K: network updates of each iteration, the last entry repeating",
@@ -278,6 +285,7 @@ HASHED_WHEN_CHANGED_KEYS = (
     ("training", "biased_score"),
     ("training", "lr_schedule"),
     ("training", "lr_final"),
+    ("training", "compare_naive"),
 )
 
 

@@ -42,6 +42,7 @@ from cacto_cli.learning.targets import critic_loss, soft_update, transition_reco
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states, file_digest, restore_rng_states
+from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.executor import Executor, make_executor
 from cacto_cli.to.runner import OCPTask, PhaseInterrupted, WorkersLost
 
@@ -477,6 +478,7 @@ class Trainer:
             for x, h, t0, (ws, wc) in zip(x_init, horizons, t0_steps, warm, strict=True)
         ]
         solve_started = time.perf_counter()
+        challenge: dict[str, Any] = {}
         try:
             results = pool.solve_all(
                 tasks,
@@ -485,6 +487,9 @@ class Trainer:
                 fallback=self.to_settings.fallback == "naive",
                 should_stop=lambda: self.stop_signal is not None,
             )
+            phase = pool.last_phase
+            if self.counters.iteration > 0 and self.settings.compare_naive > 0:
+                results, challenge = self.challenge_with_naive(pool, tasks, results, label)
         except PhaseInterrupted:
             self.rng.bit_generator.state = rng_before
             raise StopRequested from None
@@ -492,7 +497,6 @@ class Trainer:
             self.rng.bit_generator.state = rng_before  # the phase is redone on resume
             raise
         solve_time = time.perf_counter() - solve_started
-        phase = pool.last_phase
         records = []
         costs = []
         failures = 0
@@ -532,6 +536,58 @@ class Trainer:
             "seconds_to": solve_time,
             "seconds_value_gradient_workers": vx_time,
             **biased,
+            **challenge,
+        }
+
+    def challenge_with_naive(
+        self, pool: Executor, tasks: Sequence[OCPTask], results: list[SolveResult], label: str
+    ) -> tuple[list[SolveResult], dict[str, Any]]:
+        """Solve a share of the policy-warm-started problems again from the naive warm start and keep,
+        per problem, the solved result of lower cost.
+
+        A policy that steers into a poor local minimum (through an obstacle, say) warm-starts TO into
+        that same minimum, and the buffer then teaches the critic and the actor the poor solution; the
+        naive warm start is the independent second opinion. The problems are spread evenly over the
+        phase (no random draw, so the sampler's sequence is that of a run without the setting).
+        """
+        share = self.settings.compare_naive
+        chosen = [
+            i
+            for i, result in enumerate(results)
+            if math.floor((i + 1) * share) > math.floor(i * share) and not result.fallback
+        ]
+        started = time.perf_counter()
+        naive = pool.solve_all(
+            [tasks[i].naive() for i in chosen],
+            value_gradients=True,
+            label=f"{label}, naive challenger",
+            fallback=False,
+            should_stop=lambda: self.stop_signal is not None,
+        )
+        self.counters.to_timeouts += pool.last_phase.timeouts
+        kept = list(results)
+        better = 0
+        gains = []
+        for i, challenger in zip(chosen, naive, strict=True):
+            if not challenger.success or challenger.value_gradient is None:
+                continue
+            first = results[i]
+            if first.success and first.value_gradient is not None:
+                if challenger.total_cost >= first.total_cost:
+                    continue
+                gains.append(first.total_cost - challenger.total_cost)
+            better += 1
+            kept[i] = challenger
+        self.reporter.line(
+            f"{label}: naive challenger solved {sum(r.success for r in naive)} of {len(chosen)}, "
+            f"{better} of lower cost than the policy's warm start kept"
+            + (f" (mean gain {float(np.mean(gains)):.4g})" if gains else "")
+        )
+        return kept, {
+            "naive_challenged": len(chosen),
+            "naive_better": better,
+            "naive_mean_gain": float(np.mean(gains)) if gains else 0.0,
+            "seconds_naive_challenger": time.perf_counter() - started,
         }
 
     def run_updates(self, count: int) -> float:
