@@ -33,6 +33,18 @@ variants:
   - name: batch-512-lr-cosine
     description: batches of 512 records and the cosine learning-rate schedule
     set: [training.batch_size=512, training.lr_schedule=cosine]
+  - name: full-horizon-1
+    description: every TO episode starts at t = 0 (full_horizon_fraction 1 instead of 0.5)
+    set: [training.full_horizon_fraction=1.0]
+  - name: critic-wide
+    description: a critic of twice the width (128, 128, 256, 256)
+    set: ['networks.critic_hidden=[128,128,256,256]']
+  - name: omega0-5
+    description: SIREN frequency 5 instead of 10
+    set: [networks.omega0=5.0]
+  - name: naive-challenger
+    description: every policy-warm-started TO problem also solved from the naive warm start, the lower cost kept
+    set: [training.compare_naive=1.0]
 evaluation:
   region: hard
   warm_start: both
