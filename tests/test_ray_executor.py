@@ -206,6 +206,40 @@ def test_a_lost_actor_and_a_lost_node_leave_the_results_unchanged(
     assert ray.cluster_resources().get("CPU") == 2
 
 
+def test_an_actor_lost_during_a_call_of_several_problems_leaves_the_results_unchanged(
+    cluster: object, capfd: pytest.CaptureFixture[str]
+) -> None:
+    spec = load_config(DI).problem_spec
+    tasks = _di_tasks(24)
+    with TOPool(spec, 1, progress="off") as pool:
+        expected = pool.solve_all(tasks, value_gradients=True)
+    with RayPool(spec, 2, chunk=4, progress="line") as pool:
+        killed: list[int] = []
+        split: list[int] = []  # calls whose problems were queued again, each to go alone
+        resubmit = pool._split
+
+        def record_split(jobs: list, rest: list, book: object) -> None:
+            split.append(len(jobs))
+            resubmit(jobs, rest, book)  # type: ignore[arg-type]
+
+        pool._split = record_split  # type: ignore[method-assign]
+
+        def kill_an_actor() -> bool:
+            # After the first answer each actor still holds a call of four (two calls deep).
+            if pool.last_phase.solved >= 4 and not killed:
+                killed.append(pool.worker_pids[0])
+                os.kill(killed[0], signal.SIGKILL)
+            return False
+
+        results = pool.solve_all(tasks, label="phase 1", should_stop=kill_an_actor)
+        assert pool.last_phase.worker_deaths == 1 and killed[0] not in pool.worker_pids
+        assert split == [4]  # the call it was working on: which problem it was solving is not known
+    assert "phase 1: 24 problems, 24 solved, 0 failed, 1 worker lost" in capfd.readouterr().err
+    for r, e in zip(results, expected, strict=True):
+        assert r.success and r.total_cost == e.total_cost
+        assert np.array_equal(r.states, e.states) and np.array_equal(r.value_gradient, e.value_gradient)
+
+
 def test_a_solve_past_max_seconds_ends_its_actor_and_a_new_one_serves(cluster: object) -> None:
     # A 3000-stage problem takes seconds to build and solve; the 10-stage ones a few milliseconds.
     spec = load_config(DI, ["to.max_seconds=1.5"]).problem_spec
