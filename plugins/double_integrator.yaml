@@ -46,6 +46,11 @@ training:
   # (examples/studies/di_ks_sweep.yaml, docs/results.md) ends at Hard-Region means 20.2-21.7 with 10
   # against 23.5-74.1 with 1000.
   k_s: 10.0
+  # Every policy-warm-started TO problem is solved again from the naive warm start and the cheaper
+  # solution kept: over 5 seeds (examples/studies/di_naive_challenger.yaml, docs/results.md) the
+  # Hard-Region mean ends at -23.6 ... -6.6 (median -14.5, 6 points worse than naive) against
+  # -3.2 ... 40.6 (median 21.2, 27 worse) without it.
+  compare_naive: 1.0
   # The reference uses 1e-2 L1 and L2 on the actor; measured here it drives every actor weight to
   # ~1e-4 (a zero policy) within the default run, so the default is off (docs/results.md).
   reg_l1: 0.0

@@ -79,10 +79,11 @@ def test_double_integrator_yaml_carries_reference_defaults() -> None:
     assert training["lr_actor"] == 1e-3
     assert training["tau"] == 1e-3
     assert training["td_steps"] == 50
-    # Three deliberate departures from the reference, measured in docs/results.md: k_s 10 instead
-    # of 1000 (the k_s sweep), no actor regularization (1e-2 collapses the actor) and SIREN omega0
-    # 10 (30 leaves the critic unfit).
+    # Four deliberate departures from the reference, measured in docs/results.md: k_s 10 instead
+    # of 1000 (the k_s sweep), no actor regularization (1e-2 collapses the actor), SIREN omega0
+    # 10 (30 leaves the critic unfit) and the naive warm start as a challenger in every TO phase.
     assert training["k_s"] == 10.0
+    assert training["compare_naive"] == 1.0
     assert training["reg_l1"] == training["reg_l2"] == 0.0
     assert data["networks"]["critic_type"] == "sine"
     assert data["networks"]["critic_hidden"] == [64, 64, 128, 128]

@@ -136,7 +136,7 @@ TINY_DI = [
 
 def test_it_only_lowers_the_phase_costs_of_the_same_run_without_it(tmp_path: Path) -> None:
     rows = {}
-    for name, extra in (("off", []), ("on", ["training.compare_naive=1.0"])):
+    for name, extra in (("off", ["training.compare_naive=0"]), ("on", ["training.compare_naive=1.0"])):
         run = tmp_path / name
         start_training(Path(DI), run, seed=2, overrides=[*TINY_DI, *extra], reporter=QUIET)
         rows[name] = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]

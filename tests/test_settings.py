@@ -116,7 +116,7 @@ def test_a_stored_config_accepts_the_hash_its_checkpoints_carry(tmp_path: Path, 
 
 # dubins.yaml's schedule and buffer changed after the typed settings (the car's defaults); the
 # double integrator's k_s after issue 16's sweep: with the old value set back, the rest must match.
-CHANGED_SINCE_V1 = {"double_integrator": {"training": {"k_s": 1000.0}}}
+CHANGED_SINCE_V1 = {"double_integrator": {"training": {"k_s": 1000.0, "compare_naive": 0.0}}}
 
 
 @pytest.mark.parametrize("name", ["double_integrator", "single_integrator_1d", "quickstart"])

@@ -11,13 +11,20 @@ base: ../../plugins/double_integrator.yaml    # relative to this file
 out: runs/studies/di_cacto_vs_sl
 seeds: [0, 1, 2, 3, 4]
 reference: CACTO-SL                           # P3 ratios are taken against this variant
+# Measured before the naive challenger became the double integrator's default (compare_naive 1,
+# examples/studies/di_naive_challenger.yaml): every variant here runs without it, as the paper's
+# algorithm does, unless its own set says otherwise.
+set: [training.compare_naive=0]
 # summary.md's table of the TO episodes each median curve (with fallback) needs to first reach these
 # Hard-Region means (docs/results.md quotes it); without the key: levels chosen automatically.
 levels: [75, 60, 50, 30]
 variants:
   - name: CACTO-SL
-    description: the shipped defaults (k_s 10, e_update 200, K 1000 -> 16000, 50k updates)
+    description: the shipped defaults without the naive challenger (k_s 10, e_update 200, K 1000 -> 16000, 50k updates)
     set: []
+  - name: CACTO-SL-challenger
+    description: the shipped defaults, with the naive warm start as a challenger in every TO phase
+    set: [training.compare_naive=1.0]
   - name: CACTO-SL-ks1000
     description: the shipped schedule with the paper's Sobolev weight, k_s 1000 (the default before)
     set: [training.k_s=1000]

@@ -7,6 +7,10 @@ base: ../../plugins/double_integrator.yaml
 out: runs/studies/di_ks_sweep
 seeds: [0, 1, 2]
 reference: ks10               # the shipped default (1000 before this sweep)
+# Measured before the naive challenger became the double integrator's default (compare_naive 1,
+# examples/studies/di_naive_challenger.yaml): every variant here runs without it, as the paper's
+# algorithm does, unless its own set says otherwise.
+set: [training.compare_naive=0]
 variants:
   - name: ks0
     set: [training.k_s=0]

@@ -11,9 +11,13 @@ base: ../../plugins/double_integrator.yaml
 out: runs/studies/di_warm_start_levers
 seeds: [0, 1, 2]
 reference: defaults
+# Measured before the naive challenger became the double integrator's default (compare_naive 1,
+# examples/studies/di_naive_challenger.yaml): every variant here runs without it, as the paper's
+# algorithm does, unless its own set says otherwise.
+set: [training.compare_naive=0]
 variants:
   - name: defaults
-    description: the shipped defaults
+    description: the shipped defaults of before the naive challenger (compare_naive 0)
     set: []
   - name: biased-sampling
     description: half of each later TO phase's initial states chosen by critic/rollout disagreement
