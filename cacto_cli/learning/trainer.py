@@ -452,9 +452,10 @@ class Trainer:
         )
 
     def run_to_phase(self, pool: Executor) -> dict[str, Any]:
-        """TO phase: warm starts, solves (failed warm starts solved again from the naive one), value
-        gradients, buffer records. A stop request ends the phase at once and leaves the run as it was
-        before the phase (its initial states are drawn again on resume)."""
+        """TO phase: warm starts, solves (failed warm starts solved again from the naive one; with
+        ``compare_naive`` a share of all of them, keeping the cheaper), value gradients, buffer
+        records. A stop request ends the phase at once and leaves the run as it was before the phase
+        (its initial states are drawn again on resume)."""
         system = self.loaded.system
         started = time.perf_counter()
         rng_before = copy.deepcopy(self.rng.bit_generator.state)

@@ -3,10 +3,10 @@
 # Runs go to runs/studies/di_cacto_vs_sl/<variant>/s<seed>/ (relative to where it is run; --out
 # changes it); the study directory gets compare.png, compare.csv, summary.md and summary.json.
 description: >-
-  Double integrator, Hard Region: CACTO-SL with the shipped defaults and with the paper's Sobolev
-  weight (k_s 1000) against plain CACTO with the paper's schedule (25 TO episodes, then 80 updates,
-  per iteration), and CACTO-SL (k_s 1000) with the reference's episode sampling (no episode forced
-  to start at t = 0).
+  Double integrator, Hard Region: CACTO-SL (k_s 10) without the naive challenger, as in the paper,
+  and with it (the shipped defaults), and with the paper's Sobolev weight (k_s 1000), against plain
+  CACTO with the paper's schedule (25 TO episodes, then 80 updates, per iteration), and CACTO-SL
+  (k_s 1000) with the reference's episode sampling (no episode forced to start at t = 0).
 base: ../../plugins/double_integrator.yaml    # relative to this file
 out: runs/studies/di_cacto_vs_sl
 seeds: [0, 1, 2, 3, 4]
