@@ -14,9 +14,8 @@ import pytest
 import torch
 from rich.console import Console
 from tiny_runs import TINY_TOY
-from typer.testing import CliRunner
+from train_rejections import assert_resume_refuses, assert_train_refuses
 
-from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
 from cacto_cli.learning.checkpoint import list_checkpoints, load_checkpoint
@@ -135,16 +134,8 @@ def test_the_keys_at_their_defaults_leave_the_configuration_hash_as_before() -> 
     ],
 )
 def test_bad_values_are_one_line_and_exit_2(tmp_path: Path, option: str, expected: str) -> None:
-    run = tmp_path / "run"
-    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), "--set", option])
-    assert result.exit_code == 2, result.output
-    assert expected in result.output and "Traceback" not in result.output
-    assert len(result.output.strip().splitlines()) == 1
-    assert not run.exists()
+    assert_train_refuses(tmp_path, TOY, option, expected)
 
 
 def test_changing_the_schedule_on_resume_is_refused(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    start_training(Path(TOY), run, seed=1, overrides=TINY_TOY, iterations=1, reporter=QUIET)
-    result = CliRunner().invoke(app, ["train", "--resume", str(run), "--set", "training.lr_schedule=cosine"])
-    assert result.exit_code == 2 and "training.lr_schedule" in result.output
+    assert_resume_refuses(tmp_path, TOY, "training.lr_schedule=cosine")

@@ -15,9 +15,8 @@ import numpy as np
 import pytest
 import torch
 from tiny_runs import SMALL_NETS, TINY_TOY
-from typer.testing import CliRunner
+from train_rejections import assert_resume_refuses, assert_train_refuses
 
-from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
 from cacto_cli.learning.checkpoint import load_checkpoint
@@ -196,16 +195,8 @@ def test_at_its_default_the_configuration_hash_is_as_before() -> None:
     ],
 )
 def test_bad_values_are_one_line_and_exit_2(tmp_path: Path, option: str, expected: str) -> None:
-    run = tmp_path / "run"
-    result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), "--set", option])
-    assert result.exit_code == 2, result.output
-    assert expected in result.output and "Traceback" not in result.output
-    assert len(result.output.strip().splitlines()) == 1
-    assert not run.exists()
+    assert_train_refuses(tmp_path, TOY, option, expected)
 
 
 def test_changing_it_on_resume_is_refused(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    start_training(Path(TOY), run, seed=1, overrides=TINY_TOY, iterations=1, reporter=QUIET)
-    result = CliRunner().invoke(app, ["train", "--resume", str(run), "--set", "training.compare_naive=1"])
-    assert result.exit_code == 2 and "training.compare_naive" in result.output
+    assert_resume_refuses(tmp_path, TOY, "training.compare_naive=1")
