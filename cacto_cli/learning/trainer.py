@@ -579,15 +579,16 @@ class Trainer:
                 gains.append(first.total_cost - challenger.total_cost)
             better += 1
             kept[i] = challenger
+        mean_gain = float(np.mean(gains)) if gains else 0.0
         self.reporter.line(
             f"{label}: naive challenger solved {sum(r.success for r in naive)} of {len(chosen)}, "
             f"{better} of lower cost than the policy's warm start kept"
-            + (f" (mean gain {float(np.mean(gains)):.4g})" if gains else "")
+            + (f" (mean gain {mean_gain:.4g})" if gains else "")
         )
         return kept, {
             "naive_challenged": len(chosen),
             "naive_better": better,
-            "naive_mean_gain": float(np.mean(gains)) if gains else 0.0,
+            "naive_mean_gain": mean_gain,
             "seconds_naive_challenger": time.perf_counter() - started,
         }
 
