@@ -16,7 +16,7 @@ from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
 
 if TYPE_CHECKING:
-    from cacto_cli.evaluation.evaluate import EvaluateOutcome
+    from cacto_cli.evaluation.model import EvaluateOutcome
 
 
 def _evaluate(

@@ -3,7 +3,7 @@
 A CONFIG is evaluated with the naive warm start; a run directory with its actor's rollouts
 (``--warm-start policy|both``), over every checkpoint (``--all-checkpoints``, the learning curve), or
 together with other runs (``--compare``, the paper's Fig. 5). See :mod:`cacto_cli.evaluation.run_eval`
-and :mod:`cacto_cli.evaluation.curves`.
+and :mod:`cacto_cli.evaluation.curves`; their outcomes are in :mod:`cacto_cli.evaluation.model`.
 """
 
 from __future__ import annotations
@@ -26,9 +26,7 @@ from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
 
 if TYPE_CHECKING:
-    from cacto_cli.evaluation.config_eval import ConfigGridOutcome
-    from cacto_cli.evaluation.curves import CompareOutcome, CurveOutcome
-    from cacto_cli.evaluation.run_eval import RunGridOutcome
+    from cacto_cli.evaluation.model import CompareOutcome, ConfigGridOutcome, CurveOutcome, RunGridOutcome
 
     GridEvalOutcome = ConfigGridOutcome | RunGridOutcome | CurveOutcome | CompareOutcome
 
@@ -362,9 +360,7 @@ def grid_eval_command(
 
 
 def _tables(outcome: GridEvalOutcome) -> list[Table]:
-    from cacto_cli.evaluation.config_eval import ConfigGridOutcome
-    from cacto_cli.evaluation.curves import CurveOutcome
-    from cacto_cli.evaluation.run_eval import RunGridOutcome
+    from cacto_cli.evaluation.model import ConfigGridOutcome, CurveOutcome, RunGridOutcome
 
     if isinstance(outcome, ConfigGridOutcome):
         return [summary_table(outcome.result)]
@@ -376,7 +372,7 @@ def _tables(outcome: GridEvalOutcome) -> list[Table]:
 
 
 def _written(outcome: GridEvalOutcome) -> str:
-    from cacto_cli.evaluation.run_eval import RunGridOutcome
+    from cacto_cli.evaluation.model import RunGridOutcome
 
     if isinstance(outcome, RunGridOutcome):
         return f"wrote {len(outcome.files)} files to {outcome.out_dir}"

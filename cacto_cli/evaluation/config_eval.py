@@ -2,39 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from cacto_cli.config import LoadedConfig
 from cacto_cli.evaluation.grid import GridSpec, evaluate_grid
+from cacto_cli.evaluation.model import ConfigGridOutcome
 from cacto_cli.evaluation.outputs import write_grid_outputs
-from cacto_cli.evaluation.results import GridResult
 from cacto_cli.settings import resolve_workers
-
-
-@dataclass
-class ConfigGridOutcome:
-    """What ``grid-eval CONFIG`` computed and wrote."""
-
-    result: GridResult
-    files: dict[str, Path]
-
-    def record(self) -> dict[str, Any]:
-        """JSON summary."""
-        result = self.result
-        return {
-            "config": result.config_path,
-            "system": result.system,
-            "region": result.region,
-            "warm_start": result.warm_start,
-            "shape": [len(v) for v in result.axis_values],
-            "horizon": result.horizon,
-            "workers": result.workers,
-            "wall_time_s": result.wall_time,
-            "summary": result.summary,
-            "files": {k: str(v) for k, v in self.files.items()},
-        }
 
 
 def grid_eval_config(

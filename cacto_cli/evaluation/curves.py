@@ -4,13 +4,15 @@ cached per checkpoint, and the comparison of several runs (the paper's Fig. 5: m
 Each point has two means: over the points the policy's warm start solved (``mean``), and with the
 naive solution where it failed (``fallback_mean``, what training's fallback gives a user; the naive
 grid is computed for every curve anyway). The figures draw the second as the main line.
+
+The points and outcomes are data (:mod:`~cacto_cli.evaluation.model`); their files are written by
+:mod:`~cacto_cli.evaluation.outputs`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Mapping, Sequence
 from contextlib import nullcontext
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +20,7 @@ import numpy as np
 
 from cacto_cli.evaluation.comparison import fallback_summary, improvement
 from cacto_cli.evaluation.grid import GridSpec, safe_name
+from cacto_cli.evaluation.model import CompareOutcome, CurveOutcome, CurvePoint, naive_as_fallback
 from cacto_cli.evaluation.outputs import write_compare, write_learning_curve
 from cacto_cli.evaluation.run_eval import LazyPool, naive_grid, policy_grid
 from cacto_cli.evaluation.warm_starts import single_threaded_torch
@@ -27,55 +30,6 @@ from cacto_cli.settings import TrainingSettings, resolve_workers
 
 # --------------------------------------------------------------------------------------------------
 # All checkpoints: the learning curve
-
-
-@dataclass
-class CurvePoint:
-    """One point of a learning curve: a checkpoint's policy grid (or the naive reference at 0 episodes)."""
-
-    checkpoint: str
-    updates: int
-    to_episodes: int
-    iteration: int
-    warm_start: str
-    summary: dict[str, Any]
-    improvement: dict[str, Any] | None
-    cached: bool
-    # The policy's costs with the naive ones where it failed (comparison.fallback_summary); for the
-    # naive point its own summary in that form.
-    fallback: dict[str, Any] | None = None
-
-    def row(self) -> dict[str, Any]:
-        """Flat CSV/JSON row (the columns before ``fallback_mean`` are the original ones)."""
-        gain = self.improvement or {}
-        fallback = self.fallback or {}
-        return {
-            "checkpoint": self.checkpoint,
-            "updates": self.updates,
-            "to_episodes": self.to_episodes,
-            "iteration": self.iteration,
-            "warm_start": self.warm_start,
-            **{k: self.summary.get(k) for k in ("mean", "median", "q1", "q3", "failures")},
-            "improved": gain.get("improved"),
-            "worse": gain.get("worse"),
-            "mean_difference": gain.get("mean_difference"),
-            "cached": self.cached,
-            **{f"fallback_{k}": fallback.get(k) for k in ("mean", "median", "q1", "q3")},
-            "fallbacks": fallback.get("fallbacks"),
-            "unsolved": fallback.get("unsolved"),
-        }
-
-
-def naive_as_fallback(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """A naive grid's summary in the form of :func:`~cacto_cli.evaluation.comparison.fallback_summary`
-    (the 0-episode point of a curve: no policy yet, nothing to fall back from)."""
-    return {
-        "points": summary.get("points"),
-        "counted": summary.get("solved"),
-        "fallbacks": 0,
-        "unsolved": summary.get("failures"),
-        **{k: summary.get(k) for k in ("mean", "median", "q1", "q3", "min", "max")},
-    }
 
 
 def learning_curve(
@@ -126,18 +80,6 @@ def learning_curve(
                 )
             )
     return points
-
-
-@dataclass
-class CurveOutcome:
-    """What ``grid-eval RUN_DIR --all-checkpoints`` computed and wrote."""
-
-    points: list[CurvePoint]
-    files: dict[str, Path]
-
-    def record(self) -> dict[str, Any]:
-        """JSON summary."""
-        return {"points": [p.row() for p in self.points], "files": {k: str(v) for k, v in self.files.items()}}
 
 
 def learning_curve_run(
@@ -261,29 +203,6 @@ def compare_rows(curves: Mapping[str, Sequence[Sequence[CurvePoint]]]) -> list[d
             }
         )
     return rows
-
-
-@dataclass
-class CompareOutcome:
-    """What ``grid-eval --compare`` computed and wrote."""
-
-    region: str
-    groups: dict[str, list[Path]]
-    curves: dict[str, list[list[CurvePoint]]]
-    rows: list[dict[str, Any]]
-    files: dict[str, Path]
-
-    def record(self) -> dict[str, Any]:
-        """JSON summary."""
-        return {
-            "region": self.region,
-            "groups": {g: [str(r) for r in runs] for g, runs in self.groups.items()},
-            "evaluated": sum(
-                1 for runs in self.curves.values() for points in runs for p in points if not p.cached
-            ),
-            "rows": self.rows,
-            "files": {k: str(v) for k, v in self.files.items()},
-        }
 
 
 def compare_runs(

@@ -8,13 +8,9 @@ the critic's ∂V/∂x against the DDP V_x(0), and the policy π(x, 0).
 
 from __future__ import annotations
 
-import csv
-import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -23,10 +19,11 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import System
 from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.evaluation.comparison import outcome_of
-from cacto_cli.evaluation.results import finite_or_none
+from cacto_cli.evaluation.figures import plot_rollouts, plot_toy_gradient, plot_toy_policy, plot_toy_value
+from cacto_cli.evaluation.model import EvaluateOutcome
+from cacto_cli.evaluation.outputs import write_columns_csv, write_evaluate_csv, write_json
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, rollout_costs, single_threaded_torch
-from cacto_cli.files import atomic_text_file, atomic_write_text, ensure_dir
-from cacto_cli.learning.checkpoint import PolicyCheckpoint
+from cacto_cli.files import ensure_dir
 from cacto_cli.learning.networks import value_and_state_gradient
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
@@ -36,61 +33,6 @@ from cacto_cli.to.executor import Executor, make_executor
 from cacto_cli.to.runner import OCPTask
 
 TOY_GRID_POINTS = 101
-
-
-@dataclass
-class EvaluateOutcome:
-    """Per initial state: rollout cost, TO cost from the rollout, TO cost from the naive guess."""
-
-    run_dir: Path
-    checkpoint: PolicyCheckpoint
-    system: str
-    state_names: tuple[str, ...]
-    initial_states: np.ndarray
-    horizon: int
-    rollout_costs: np.ndarray
-    policy: list[SolveResult]
-    naive: list[SolveResult]
-    out_dir: Path
-    files: dict[str, Path] = field(default_factory=dict)
-
-    def rows(self) -> list[dict[str, Any]]:
-        """One row per initial state."""
-        out = []
-        for i, x0 in enumerate(self.initial_states):
-            p, n = self.policy[i], self.naive[i]
-            out.append(
-                {
-                    "index": i,
-                    "x0": [float(v) for v in x0],
-                    "rollout_cost": finite_or_none(self.rollout_costs[i]),
-                    "to_policy_cost": finite_or_none(p.total_cost) if p.success else None,
-                    "to_policy_status": p.status,
-                    "to_naive_cost": finite_or_none(n.total_cost) if n.success else None,
-                    "to_naive_status": n.status,
-                    "outcome": outcome_of(n.total_cost, n.success, p.total_cost, p.success),
-                }
-            )
-        return out
-
-    def record(self) -> dict[str, Any]:
-        """JSON summary (also written as evaluate.json)."""
-        rows = self.rows()
-
-        def mean(key: str) -> float | None:
-            values = [r[key] for r in rows if r[key] is not None]
-            return float(np.mean(values)) if values else None
-
-        return {
-            "run": str(self.run_dir),
-            "system": self.system,
-            "checkpoint": self.checkpoint.info(),
-            "state_names": list(self.state_names),
-            "horizon": self.horizon,
-            "mean": {k: mean(k) for k in ("rollout_cost", "to_policy_cost", "to_naive_cost")},
-            "states": rows,
-            "files": {k: str(v) for k, v in self.files.items()},
-        }
 
 
 def _initial_states(x0: Sequence[np.ndarray] | None, system: System) -> np.ndarray:
@@ -140,8 +82,6 @@ def toy_figures(
     points: int = TOY_GRID_POINTS,
 ) -> dict[str, Path]:
     """The 1-D figures (value.png, value_gradient.png, policy.png) and their data (toy.csv)."""
-    from cacto_cli.evaluation.figures import plot_toy_gradient, plot_toy_policy, plot_toy_value
-
     system = loaded.system
     xs = np.linspace(float(system.sampling_low[0]), float(system.sampling_high[0]), points)
     policy, naive = _solve_pair(pool, xs[:, None], warm, system.horizon, "toy grid", with_vx=True)
@@ -192,12 +132,7 @@ def toy_figures(
         "to_naive_u0": _u0(naive),
         "to_policy_u0": _u0(policy),
     }
-    files["toy_csv"] = out / "toy.csv"
-    with atomic_text_file(files["toy_csv"]) as handle:
-        writer = csv.writer(handle)
-        writer.writerow(list(columns))
-        for i in range(points):
-            writer.writerow([repr(float(columns[k][i])) for k in columns])
+    files["toy_csv"] = write_columns_csv(out / "toy.csv", columns)
     return files
 
 
@@ -214,8 +149,6 @@ def evaluate_run(
 
     The default output folder is ``RUN_DIR/eval/<checkpoint>/evaluate/``.
     """
-    from cacto_cli.evaluation.figures import plot_rollouts
-
     single_threaded_torch()
     loaded = run.loaded
     system = loaded.system
@@ -241,6 +174,10 @@ def evaluate_run(
             costs,
             policy,
             naive,
+            [
+                outcome_of(n.total_cost, n.success, p.total_cost, p.success)
+                for p, n in zip(policy, naive, strict=True)
+            ],
             out,
         )
         if system.n == 1:
@@ -260,22 +197,8 @@ def evaluate_run(
     outcome.files["trajectories_png"] = plot_rollouts(
         loaded, items, out / "trajectories.png", title, naive_states
     )
-    outcome.files["csv"] = out / "evaluate.csv"
-    with atomic_text_file(outcome.files["csv"]) as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["index", *system.state_names, "rollout_cost", "to_policy_cost", "to_policy_status",
-                         "to_naive_cost", "to_naive_status"])  # fmt: skip
-        for row in outcome.rows():
-            writer.writerow(
-                [
-                    row["index"],
-                    *(repr(v) for v in row["x0"]),
-                    *("" if row[k] is None else repr(row[k]) for k in ("rollout_cost", "to_policy_cost")),
-                    row["to_policy_status"],
-                    "" if row["to_naive_cost"] is None else repr(row["to_naive_cost"]),
-                    row["to_naive_status"],
-                ]
-            )
+    outcome.files["csv"] = write_evaluate_csv(out / "evaluate.csv", system.state_names, outcome.rows())
+    # The JSON summary lists itself among the files, so its path is recorded before it is written.
     outcome.files["json"] = out / "evaluate.json"
-    atomic_write_text(outcome.files["json"], json.dumps(outcome.record(), indent=2))
+    write_json(outcome.files["json"], outcome.record())
     return outcome

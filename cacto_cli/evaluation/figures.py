@@ -28,7 +28,7 @@ from cacto_cli.evaluation.plotting import (
 
 if TYPE_CHECKING:
     from cacto_cli.config import LoadedConfig
-    from cacto_cli.evaluation.curves import CurvePoint
+    from cacto_cli.evaluation.model import CurvePoint
     from cacto_cli.evaluation.results import GridResult
 
 

@@ -3,70 +3,33 @@
 :func:`grid_eval_run` solves TO from every grid point with the warm start rolled out by a checkpoint's
 actor (and/or the naive one) and writes tables, CSV, JSON and figures. :func:`naive_grid` and
 :func:`policy_grid` go through the run's evaluation cache, so that the learning curves of
-:mod:`cacto_cli.evaluation.curves` only solve what is new.
+:mod:`cacto_cli.evaluation.curves` only solve what is new. The outcome is data
+(:class:`~cacto_cli.evaluation.model.RunGridOutcome`); the files are written by
+:mod:`~cacto_cli.evaluation.outputs` and :mod:`~cacto_cli.evaluation.figures`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from contextlib import nullcontext
-from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
-from typing import Any
 
 import numpy as np
 
 from cacto_cli.evaluation.cache import GridCache, cache_key
-from cacto_cli.evaluation.comparison import fallback_summary, improvement, point_outcomes
+from cacto_cli.evaluation.comparison import fallback_costs, fallback_summary, improvement, point_outcomes
+from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
 from cacto_cli.evaluation.grid import GridSpec, check_warm_start, evaluate_grid, region_horizon, safe_name
-from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs
+from cacto_cli.evaluation.model import RunGridOutcome
+from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs, write_json
+from cacto_cli.evaluation.pool import LazyPool
 from cacto_cli.evaluation.results import GridResult, PolicyGrid, finite_or_none
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, single_threaded_torch
-from cacto_cli.files import atomic_write_text, ensure_dir
+from cacto_cli.files import ensure_dir
 from cacto_cli.learning.checkpoint import PolicyCheckpoint
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
-from cacto_cli.settings import ExecutorSettings, ProblemSpec, resolve_workers
-from cacto_cli.to.executor import Executor, make_executor
-
-
-class LazyPool:
-    """The executor of one problem (``executor.kind``), started on first use only (a fully cached
-    call starts none)."""
-
-    def __init__(
-        self, spec: ProblemSpec, executor: ExecutorSettings, workers: int, progress: str = "auto"
-    ) -> None:
-        self.spec = spec
-        self.executor = executor
-        self.workers = int(workers)
-        self.progress = progress
-        self._pool: Executor | None = None
-
-    def get(self) -> Executor:
-        """The open pool (started now if needed)."""
-        if self._pool is None:
-            pool = make_executor(self.spec, self.executor, self.workers, self.progress)
-            pool.__enter__()
-            self._pool = pool
-            self.workers = pool.workers
-        return self._pool
-
-    def close(self, terminate: bool = False) -> None:
-        """Stop the workers, if any were started."""
-        if self._pool is not None:
-            self._pool.close(terminate=terminate)
-            self._pool = None
-
-    def __enter__(self) -> LazyPool:
-        return self
-
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        self.close(terminate=exc_type is not None)
+from cacto_cli.settings import resolve_workers
 
 
 def naive_grid(
@@ -107,57 +70,6 @@ def policy_grid(
     return PolicyGrid(result, costs, warm.states, False)
 
 
-@dataclass
-class RunGridOutcome:
-    """What ``grid-eval RUN_DIR`` computed and wrote."""
-
-    run_dir: Path
-    region: str
-    warm_start: str
-    checkpoint: PolicyCheckpoint | None
-    naive: GridResult | None
-    naive_cached: bool
-    policy: PolicyGrid | None
-    improvement: dict[str, Any] | None
-    out_dir: Path
-    files: dict[str, Path] = field(default_factory=dict)
-    # With both warm starts: the policy's costs, the naive ones where the policy's failed.
-    fallback: dict[str, Any] | None = None
-
-    def record(self) -> dict[str, Any]:
-        """The JSON summary (also written as summary.json)."""
-        main = self.policy.result if self.policy is not None else self.naive
-        assert main is not None
-        rollout = None
-        if self.policy is not None:
-            finite = self.policy.rollout_costs[np.isfinite(self.policy.rollout_costs)]
-            rollout = {
-                "mean": float(finite.mean()) if finite.size else None,
-                "diverged": int((~np.isfinite(self.policy.rollout_costs)).sum()),
-            }
-        return {
-            "run": str(self.run_dir),
-            "system": main.system,
-            "region": self.region,
-            "warm_start": self.warm_start,
-            "checkpoint": None if self.checkpoint is None else self.checkpoint.info(),
-            "axes": list(main.axes),
-            "shape": [len(v) for v in main.axis_values],
-            "mesh": main.mesh,
-            "fix": main.fix,
-            "t0": main.t0,
-            "horizon": main.horizon,
-            "workers": main.workers,
-            "naive": None if self.naive is None else self.naive.summary,
-            "naive_cached": self.naive_cached,
-            "policy": None if self.policy is None else self.policy.result.summary,
-            "policy_with_fallback": self.fallback,
-            "rollout": rollout,
-            "improvement": self.improvement,
-            "files": {k: str(v) for k, v in self.files.items()},
-        }
-
-
 def rollout_point_indices(count: int, wanted: int) -> list[int]:
     """``wanted`` grid indices spread evenly over ``count`` points (first and last included)."""
     if wanted <= 0 or count == 0:
@@ -181,8 +93,6 @@ def grid_eval_run(
     run), ``both`` does both and counts per point where the policy found a lower cost. ``shared``: an
     open pool of this run's problem to solve on (left open).
     """
-    from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
-
     check_warm_start(warm_start)
     single_threaded_torch()
     loaded = run.loaded
@@ -233,11 +143,15 @@ def grid_eval_run(
             title = f"{loaded.system.name} / {grid.region}: policy rollouts and TO from them ({chosen.name})"
             outcome.files["trajectories_png"] = plot_rollouts(loaded, items, out / "trajectories.png", title)
     if naive is not None and policy is not None:
-        outcome.files["comparison_csv"] = write_comparison_csv(out / "comparison.csv", naive, policy)
         outcomes = point_outcomes(naive, policy.result)
+        with_fallback, _from_naive = fallback_costs(naive, policy.result)
+        outcome.files["comparison_csv"] = write_comparison_csv(
+            out / "comparison.csv", naive, policy, outcomes, with_fallback
+        )
         outcome.files["difference_png"] = plot_difference(
             naive, policy.result, outcomes, out / "difference.png"
         )
+    # The summary lists itself among the files, so its path is recorded before it is written.
     outcome.files["summary_json"] = out / "summary.json"
-    atomic_write_text(out / "summary.json", json.dumps(outcome.record(), indent=2))
+    write_json(out / "summary.json", outcome.record())
     return outcome
