@@ -1,4 +1,5 @@
-"""The package's structure: layers, an acyclic import graph, workers that build only their problem."""
+"""The package's structure: layers, an acyclic import graph (TYPE_CHECKING imports included), the
+roles of the evaluation modules, workers that build only their problem."""
 
 from __future__ import annotations
 
@@ -30,31 +31,35 @@ def _module_name(path: Path) -> str:
 MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
 
 
-def _is_type_checking(node: ast.If) -> bool:
-    test = node.test
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
-    )
+def _imports_in(source: str, package: str, filename: str = "<source>") -> set[str]:
+    """Every module a source imports: at the top, inside a function, or under ``TYPE_CHECKING``.
+
+    A ``TYPE_CHECKING`` import is a dependency of the design even when it is not one at run time, so
+    it counts. ``package`` is the package the source lives in, for relative imports.
+    """
+    tree = ast.parse(source, filename=filename)
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = parts[: len(parts) - node.level + 1]
+                module = ".".join([*base, node.module] if node.module else base)
+            else:
+                module = node.module or ""
+            found.add(module)
+            # ``from package import module`` imports the module itself.
+            found.update(f"{module}.{alias.name}" for alias in node.names)
+    return found
 
 
 def _imports(path: Path) -> set[str]:
-    """Every module a file imports at run time (at the top or inside a function; not TYPE_CHECKING)."""
-    tree = ast.parse(path.read_text(), filename=str(path))
-    skipped: set[int] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.If) and _is_type_checking(node):
-            skipped.update(id(child) for body in node.body for child in ast.walk(body))
-    found: set[str] = set()
-    for node in ast.walk(tree):
-        if id(node) in skipped:
-            continue
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module)
-            # ``from package import module`` imports the module itself.
-            found.update(f"{node.module}.{alias.name}" for alias in node.names)
-    return found
+    """Every module the file at ``path`` imports (see :func:`_imports_in`)."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    return _imports_in(path.read_text(), package, str(path))
 
 
 GRAPH = {name: {m for m in _imports(path) if m in MODULES and m != name} for name, path in MODULES.items()}
@@ -64,25 +69,15 @@ def _is_cli(name: str) -> bool:
     return name in CLI_LAYER or name == CLI_PACKAGE or name.startswith(CLI_PACKAGE + ".")
 
 
-def test_the_graph_sees_the_imports_it_should() -> None:
-    """The parser itself: known edges, lazy imports included, TYPE_CHECKING imports left out."""
-    assert "cacto_cli.config" in GRAPH["cacto_cli.run_dir"]
-    assert "cacto_cli.learning.checkpoint" in GRAPH["cacto_cli.run_dir"]  # imported inside a method
-    assert "cacto_cli.commands.train" in GRAPH["cacto_cli.app"]  # ``from cacto_cli.commands import train``
-    # outputs.py names CurvePoint under TYPE_CHECKING only.
-    assert "cacto_cli.evaluation.curves" not in GRAPH["cacto_cli.evaluation.outputs"]
-    assert len(MODULES) > 40
-
-
-def test_import_graph_has_no_cycle() -> None:
-    """No module imports itself through others (lazy imports in functions count too)."""
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A cycle of ``graph`` as the path that closes it (first node repeated at the end), or None."""
     state: dict[str, int] = {}  # 1: on the current path, 2: done
     path: list[str] = []
 
     def visit(node: str) -> list[str] | None:
         state[node] = 1
         path.append(node)
-        for child in sorted(GRAPH[node]):
+        for child in sorted(graph.get(node, ())):
             if state.get(child) == 1:
                 return [*path[path.index(child) :], child]
             if child not in state:
@@ -93,14 +88,72 @@ def test_import_graph_has_no_cycle() -> None:
         state[node] = 2
         return None
 
-    for module in sorted(GRAPH):
+    for module in sorted(graph):
         if module not in state:
             cycle = visit(module)
-            assert cycle is None, "import cycle: " + " -> ".join(cycle)
+            if cycle:
+                return cycle
+    return None
+
+
+SAMPLE = """
+from __future__ import annotations
+import typing
+from typing import TYPE_CHECKING
+from pkg.low import thing
+from . import sibling
+from .. import uncle
+
+if TYPE_CHECKING:
+    from pkg.types_only import Type
+
+if typing.TYPE_CHECKING:
+    import pkg.also_types
+
+def lazy():
+    from pkg.inside import helper
+"""
+
+
+def test_the_parser_sees_every_kind_of_import() -> None:
+    """Top-level, lazy, TYPE_CHECKING (either spelling) and relative imports are all edges."""
+    found = _imports_in(SAMPLE, "pkg.sub")
+    expected = {"pkg.low", "pkg.sub.sibling", "pkg.uncle", "pkg.types_only", "pkg.also_types", "pkg.inside"}
+    assert expected <= found
+    assert "pkg.low.thing" in found  # ``from x import y`` may import the module x.y
+
+
+def test_the_graph_sees_the_imports_it_should() -> None:
+    """Known edges of the package: lazy ones and TYPE_CHECKING-only ones included."""
+    assert "cacto_cli.config" in GRAPH["cacto_cli.run_dir"]
+    assert "cacto_cli.learning.checkpoint" in GRAPH["cacto_cli.run_dir"]  # imported inside a method
+    assert "cacto_cli.commands.train" in GRAPH["cacto_cli.app"]  # ``from cacto_cli.commands import train``
+    # commands/evaluate.py names EvaluateOutcome under TYPE_CHECKING only.
+    assert "cacto_cli.evaluation.model" in GRAPH["cacto_cli.commands.evaluate"]
+    assert len(MODULES) > 40
+
+
+def test_the_cycle_finder_finds_a_cycle_through_type_checking_edges() -> None:
+    """The circle the design had (curves -> outputs -> figures -> curves, the last two edges under
+    TYPE_CHECKING) is found; the same graph without the back edge is not a cycle."""
+    graph = {
+        "curves": {"outputs", "run_eval"},
+        "outputs": {"figures"},
+        "figures": {"curves"},
+        "run_eval": {"outputs"},
+    }
+    assert find_cycle(graph) == ["curves", "outputs", "figures", "curves"]
+    assert find_cycle({**graph, "figures": set()}) is None
+
+
+def test_import_graph_has_no_cycle() -> None:
+    """No module imports itself through others (lazy and TYPE_CHECKING imports count too)."""
+    cycle = find_cycle(GRAPH)
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
 
 
 def test_only_the_cli_layer_speaks_cli() -> None:
-    """No module outside the CLI layer imports typer, the app or a command module."""
+    """No module outside the CLI layer imports typer, the app or a command module (not even for types)."""
     offenders = []
     for name, path in MODULES.items():
         if _is_cli(name):
@@ -246,3 +299,81 @@ def test_every_module_has_a_layer_and_imports_only_downwards() -> None:
             if layer_of(imported) > mine:
                 upward.append(f"{name} (layer {mine}) imports {imported} (layer {layer_of(imported)})")
     assert not upward, upward
+
+
+# --- evaluation: results as data, computation, reporting (docs/architecture.md) ---------------------
+
+EVALUATION = "cacto_cli.evaluation"
+EVALUATION_ROLES = {
+    # what an evaluation produced: grid results, curve points, the typed outcomes
+    "data": {"results", "model"},
+    # solving grids, comparing, caching, learning curves, the entry points of the commands
+    "computation": {
+        "grid",
+        "comparison",
+        "warm_starts",
+        "cache",
+        "pool",
+        "run_eval",
+        "curves",
+        "evaluate",
+        "config_eval",
+    },
+    # the files: CSV/JSON tables and figures, from results already computed
+    "reporting": {"outputs", "figures", "plotting"},
+}
+ROLE_MAY_IMPORT = {
+    "data": {"data"},
+    "reporting": {"data", "reporting"},
+    "computation": {"data", "reporting", "computation"},
+}
+# Only reporting writes file formats of results and draws.
+REPORTING_ONLY = ("csv", "matplotlib")
+
+
+def role_of(module: str) -> str:
+    """The role of an evaluation module (KeyError for one not in EVALUATION_ROLES)."""
+    short = module.removeprefix(EVALUATION + ".")
+    (role,) = [role for role, members in EVALUATION_ROLES.items() if short in members]
+    return role
+
+
+EVALUATION_MODULES = sorted(m for m in MODULES if m.startswith(EVALUATION + "."))
+
+
+def test_every_evaluation_module_has_one_role() -> None:
+    """A new module of evaluation/ is placed in EVALUATION_ROLES (and docs/architecture.md) first."""
+    shorts = {m.removeprefix(EVALUATION + ".") for m in EVALUATION_MODULES}
+    listed = [name for members in EVALUATION_ROLES.values() for name in members]
+    assert len(listed) == len(set(listed)), "a module has two roles"
+    assert shorts == set(listed), f"unplaced: {shorts - set(listed)}, gone: {set(listed) - shorts}"
+
+
+def test_evaluation_data_and_reporting_import_no_computation() -> None:
+    """Data imports only data; reporting only data and reporting; computation anything of evaluation."""
+    wrong = []
+    for name in EVALUATION_MODULES:
+        mine = role_of(name)
+        for imported in GRAPH[name]:
+            if imported.startswith(EVALUATION + ".") and role_of(imported) not in ROLE_MAY_IMPORT[mine]:
+                wrong.append(f"{name} ({mine}) imports {imported} ({role_of(imported)})")
+    assert not wrong, wrong
+
+
+def test_only_reporting_writes_tables_and_figures() -> None:
+    """csv and matplotlib are imported by the reporting modules of evaluation only; data writes nothing."""
+    wrong = []
+    for name in EVALUATION_MODULES:
+        imported = _imports(MODULES[name])
+        if role_of(name) != "reporting":
+            wrong += [f"{name} imports {m}" for m in imported if m.split(".")[0] in REPORTING_ONLY]
+        if role_of(name) == "data":
+            wrong += [f"{name} imports {m}" for m in imported if m == "cacto_cli.files"]
+    assert not wrong, wrong
+
+
+def test_the_architecture_page_names_every_evaluation_module() -> None:
+    """docs/architecture.md's evaluation table lists each module of evaluation/ by its file name."""
+    page = (REPO / "docs" / "architecture.md").read_text()
+    missing = [m for m in EVALUATION_MODULES if f"`{m.rsplit('.', 1)[1]}.py`" not in page]
+    assert not missing, missing
