@@ -320,7 +320,7 @@ EVALUATION_ROLES = {
         "config_eval",
     },
     # the files: CSV/JSON tables and figures, from results already computed
-    "reporting": {"outputs", "figures", "plotting"},
+    "reporting": {"outputs", "figures", "toy_figures", "plotting"},
 }
 ROLE_MAY_IMPORT = {
     "data": {"data"},

@@ -2,6 +2,7 @@
 
 Data (``results``, ``model``): what an evaluation produced. Computation (``grid``, ``pool``,
 ``warm_starts``, ``comparison``, ``cache``, ``run_eval``, ``curves``, ``config_eval``, ``evaluate``):
-solving, comparing, caching, the entry points. Reporting (``outputs``, ``figures``, ``plotting``):
+solving, comparing, caching, the entry points. Reporting (``outputs``, ``figures``, ``toy_figures``,
+``plotting``):
 the CSV/JSON files and figures of results already computed. See docs/architecture.md.
 """

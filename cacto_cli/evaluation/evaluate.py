@@ -19,9 +19,10 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.contracts import System
 from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.evaluation.comparison import outcome_of
-from cacto_cli.evaluation.figures import plot_rollouts, plot_toy_gradient, plot_toy_policy, plot_toy_value
+from cacto_cli.evaluation.figures import plot_rollouts
 from cacto_cli.evaluation.model import EvaluateOutcome
 from cacto_cli.evaluation.outputs import write_columns_csv, write_evaluate_csv, write_json
+from cacto_cli.evaluation.toy_figures import plot_toy_gradient, plot_toy_policy, plot_toy_value
 from cacto_cli.evaluation.warm_starts import PolicyWarmStart, rollout_costs, single_threaded_torch
 from cacto_cli.files import ensure_dir
 from cacto_cli.learning.networks import value_and_state_gradient

@@ -1,6 +1,7 @@
 """The figures of cacto: a TO trajectory, a region grid's cost heat map, policy rollouts and the TO
 solutions from them, the per-point difference policy − naive, learning curves, the multi-run
-comparison (the paper's Fig. 5) and the 1-D toy problem's V, V_x and policy plots. Files only.
+comparison (the paper's Fig. 5). Files only; the 1-D toy problem's figures are in
+:mod:`cacto_cli.evaluation.toy_figures`.
 
 The cost plugin provides the background (``cost.landscape``) and the obstacles and goal
 (``cost.geometry``, and ``cost.draw`` for anything else) when it can;
@@ -335,63 +336,6 @@ def plot_compare(
     ax.set_ylabel(
         "mean optimal cost over the region, median across runs\n(policy warm start, naive where it failed)"
     )
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title, fontsize=10)
-    return save(fig, path)
-
-
-def plot_toy_value(
-    xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
-) -> Path:
-    """1-D: the critic V(x, 0) against the TO cost-to-go from the naive and the policy warm start."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
-    ax.plot(xs, naive, "o", color="tab:orange", mfc="none", markersize=6, label="TO, naive warm start")
-    ax.plot(xs, policy, ".", color="tab:green", markersize=4, label="TO, policy warm start")
-    ax.plot(xs, critic, "-", color="tab:blue", linewidth=1.6, label="critic V(x, t=0)")
-    ax.set_xlabel("x")
-    ax.set_ylabel("V")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title, fontsize=10)
-    return save(fig, path)
-
-
-def plot_toy_gradient(
-    xs: np.ndarray, critic: np.ndarray, naive: np.ndarray, policy: np.ndarray, path: str | Path, title: str
-) -> Path:
-    """1-D: the critic's ∂V/∂x at t = 0 against the DDP V_x(0) along the TO solutions."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
-    ax.axhline(0.0, color="0.7", linewidth=0.8)
-    ax.plot(
-        xs, naive, "o", color="tab:orange", mfc="none", markersize=6, label="DDP V_x(0), naive warm start"
-    )
-    ax.plot(xs, policy, ".", color="tab:green", markersize=4, label="DDP V_x(0), policy warm start")
-    ax.plot(xs, critic, "-", color="tab:blue", linewidth=1.6, label="critic ∂V/∂x (t=0)")
-    ax.set_xlabel("x")
-    ax.set_ylabel("V_x")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(title, fontsize=10)
-    return save(fig, path)
-
-
-def plot_toy_policy(
-    xs: np.ndarray,
-    actor: np.ndarray,
-    naive_u0: np.ndarray,
-    policy_u0: np.ndarray,
-    path: str | Path,
-    title: str,
-) -> Path:
-    """1-D: the policy u = π(x, 0) with the first control of the TO solutions for reference."""
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(8, 5), dpi=110)
-    ax.axhline(0.0, color="0.7", linewidth=0.8)
-    ax.plot(xs, naive_u0, "o", color="tab:orange", mfc="none", markersize=6, label="TO u_0, naive warm start")
-    ax.plot(xs, policy_u0, ".", color="tab:green", markersize=4, label="TO u_0, policy warm start")
-    ax.plot(xs, actor, "-", color="tab:blue", linewidth=1.6, label="actor π(x, t=0)")
-    ax.set_xlabel("x")
-    ax.set_ylabel("u")
     ax.legend(loc="best", fontsize=8)
     ax.set_title(title, fontsize=10)
     return save(fig, path)
