@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from cacto_cli import plugin_options
+from cacto_cli import plugin_options, shipped_configs
 from cacto_cli.building import PluginLookup, build_cost, build_regions, build_system
 from cacto_cli.contracts import Cost, Region, System
 from cacto_cli.errors import ConfigError, UserInputError, brief
@@ -156,13 +156,25 @@ def _decode(path: Path, raw: bytes) -> str:
         raise UserInputError(f"{path}: not UTF-8 text (byte 0x{byte:02x} at offset {exc.start})") from None
 
 
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Parse a YAML mapping with safe_load; a missing file or invalid YAML is a UserInputError."""
+def read_yaml(path: str | Path, shipped: bool = False) -> dict[str, Any]:
+    """Parse a YAML mapping with safe_load; a missing file or invalid YAML is a UserInputError.
+
+    ``shipped``: ``path`` is a configuration, and one that does not exist here but names a shipped
+    configuration (``NAME``, ``NAME.yaml``, ``plugins/NAME.yaml``) reads the packaged file, with a notice.
+    """
     path = Path(path)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:
-        raise UserInputError(f"{path}: file not found") from None
+        fallback = shipped_configs.packaged_fallback(path) if shipped else None
+        if fallback is None:
+            hint = shipped_configs.missing_hint() if shipped else ""
+            raise UserInputError(f"{path}: file not found{hint}") from None
+        log_line(
+            f"notice: {path}: no such file here; reading the shipped config {fallback.name!r} "
+            f"(`cacto configs copy {fallback.name}` writes a copy to edit)"
+        )
+        raw = fallback.resource.read_bytes()
     except OSError as exc:
         raise UserInputError(f"{path}: cannot read: {exc.strerror or exc}") from None
     text = _decode(path, raw)
@@ -358,7 +370,7 @@ def build_problem_parts(
 def load_config(path: str | Path, overrides: list[str] | None = None) -> LoadedConfig:
     """Read, override, validate and build a configuration file."""
     source = str(path)
-    data = apply_overrides(read_yaml(path), overrides or [])
+    data = apply_overrides(read_yaml(path, shipped=True), overrides or [])
     return build_problem_parts(resolve_settings(data, source), source)
 
 

@@ -31,7 +31,7 @@ def resolved_settings(target: Path, overrides: list[str] | None = None) -> Setti
         return RunDir.open(target).settings
     if target.is_dir():
         raise UserInputError(f"{target}: not a cacto run directory (no config.yaml) nor a CONFIG.yaml")
-    return resolve_settings(apply_overrides(read_yaml(target), overrides or []), str(target))
+    return resolve_settings(apply_overrides(read_yaml(target, shipped=True), overrides or []), str(target))
 
 
 def settings_rows(settings: Settings) -> list[dict[str, Any]]:

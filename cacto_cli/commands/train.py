@@ -78,7 +78,7 @@ def start_training(
                 "missing CONFIG (a YAML file such as plugins/double_integrator.yaml) or --resume RUN_DIR"
             )
         source = str(config)
-        data = apply_overrides(read_yaml(config), overrides)
+        data = apply_overrides(read_yaml(config, shipped=True), overrides)
         if seed is not None:
             if not 0 <= seed < 2**32:
                 raise UserInputError(f"--seed must be in [0, 2**32), got {seed}")
