@@ -149,7 +149,7 @@ def test_the_study_writes_the_summary_table_and_the_figure(tiny_study: dict[str,
         finals = []
         for run in runs:
             curve = json.loads(
-                (Path(run["run_dir"]) / "eval" / "learning_curve_line_mesh2.5.json").read_text()
+                (out / run["run_dir"] / "eval" / "learning_curve_line_mesh2.5.json").read_text()
             )
             final = curve["points"][-1]
             assert (final["updates"], final["to_episodes"]) == (40, 12)
@@ -177,6 +177,53 @@ def test_the_study_writes_the_summary_table_and_the_figure(tiny_study: dict[str,
     assert (out / "compare.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The grid-eval outputs of the final checkpoint, as `grid-eval --warm-start both` writes them.
     assert (out / "SL" / "s0" / "eval" / "0000040" / "line_mesh2.5" / "comparison.csv").is_file()
+
+
+def _strings(value: Any) -> list[str]:
+    if isinstance(value, dict):
+        return [s for v in value.values() for s in _strings(v)]
+    if isinstance(value, list):
+        return [s for v in value for s in _strings(v)]
+    return [value] if isinstance(value, str) else []
+
+
+def test_the_written_summary_names_paths_relative_to_the_study_directory(tiny_study: dict[str, Any]) -> None:
+    out: Path = tiny_study["out"]
+    summary = json.loads((out / "summary.json").read_text())
+    study = json.loads((out / "study.json").read_text())
+    for record in (summary, study):
+        absolute = [s for s in _strings(record) if Path(s).is_absolute() or str(out.parent) in s]
+        assert not absolute, absolute
+        assert (out / record["study"]).resolve() == tiny_study["path"].resolve()
+        assert (out / record["out"]).resolve() == out.resolve()
+    assert (out / study["base"]).resolve() == TOY.resolve()
+    run_dirs = [p["run_dir"] for p in summary["planned"]] + [r["run_dir"] for r in summary["runs"]]
+    assert sorted(set(run_dirs)) == ["CACTO/s0", "CACTO/s1", "SL/s0", "SL/s1"]
+    for run_dir in run_dirs:
+        assert RunDir.is_run_dir(out / run_dir)
+    assert {Path(f).name for f in summary["files"].values()} >= {"study.json", "compare.csv", "compare.png"}
+    assert all((out / f).is_file() for f in summary["files"].values())
+    assert "# Study tiny_study\n" in (out / "summary.md").read_text()
+    # --json prints the paths as given, for use from the current directory.
+    printed = CliRunner().invoke(app, ["study", str(tiny_study["path"]), "--no-train", "--json"])
+    assert printed.exit_code == 0, printed.output
+    record = json.loads(printed.stdout)
+    assert record["out"] == str(out) and record["study"] == str(tiny_study["path"])
+    assert {r["run_dir"] for r in record["runs"]} == {str(out / d) for d in run_dirs}
+
+
+@pytest.mark.parametrize("summary", sorted((REPO / "docs" / "figures").glob("*/summary.json")),
+                         ids=lambda p: p.parent.name)  # fmt: skip
+def test_the_published_summaries_name_no_machine_paths(summary: Path) -> None:
+    record = json.loads(summary.read_text())
+    assert not [s for s in _strings(record) if s.startswith(("/", "~")) or ":\\" in s]
+    # Written into runs/studies/NAME by examples/studies/NAME.yaml: its study path resolves from
+    # docs/figures/NAME as well (both three folders below the repository).
+    assert (
+        summary.parent / record["study"]
+    ).resolve() == REPO / "examples" / "studies" / f"{summary.parent.name}.yaml"
+    assert record["out"] == "." and all(not r["run_dir"].startswith("..") for r in record["runs"])
+    assert f"# Study {summary.parent.name}\n" in summary.with_name("summary.md").read_text()
 
 
 def test_a_second_invocation_trains_and_solves_nothing(

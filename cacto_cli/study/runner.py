@@ -27,7 +27,7 @@ from cacto_cli.settings import check_workers
 from cacto_cli.study.evaluate import RunEvaluation, evaluate_run
 from cacto_cli.study.lock import study_lock
 from cacto_cli.study.runs import FINISHED, PlannedRun, plan_runs, train_run
-from cacto_cli.study.spec import StudySpec
+from cacto_cli.study.spec import StudySpec, portable_path
 from cacto_cli.study.summary import (
     AUTO_LEVEL_FRACTIONS,
     RunSummary,
@@ -67,13 +67,18 @@ class StudyOutcome:
             return planned.action()
         return "not selected (--only)" if self.train else "not trained (--no-train), left out of the summary"
 
-    def record(self) -> dict[str, Any]:
-        """The summary as plain data (summary.json, ``--json``)."""
+    def record(self, relative_to: Path | None = None) -> dict[str, Any]:
+        """The summary as plain data: with ``relative_to`` (summary.json, in the study directory) every
+        path relative to that folder, else (``--json``) as given, usable from the current directory."""
         evaluation = self.spec.evaluation
+        where = str if relative_to is None else lambda path: portable_path(path, relative_to)
+        runs = [r.row() for r in self.runs]
+        for run in runs:
+            run["run_dir"] = where(run["run_dir"])
         return {
-            "study": str(self.spec.path),
+            "study": where(self.spec.path),
             "description": self.spec.description,
-            "out": str(self.spec.out),
+            "out": where(self.spec.out),
             "region": evaluation.region,
             "mesh": evaluation.mesh,
             "fix": dict(evaluation.fix),
@@ -85,7 +90,7 @@ class StudyOutcome:
                 {
                     "variant": p.variant,
                     "seed": p.seed,
-                    "run_dir": str(p.path),
+                    "run_dir": where(p.path),
                     "state": p.state,
                     "updates": p.updates,
                     "action": self.action_of(p),
@@ -96,8 +101,8 @@ class StudyOutcome:
             "solved_grids": self.solved_grids,
             "variants": self.variants,
             "levels": self.levels,
-            "runs": [r.row() for r in self.runs],
-            "files": {k: str(v) for k, v in self.files.items()},
+            "runs": runs,
+            "files": {k: where(v) for k, v in self.files.items()},
         }
 
 
@@ -141,7 +146,7 @@ def run_study(
     with study_lock(out) if train else contextlib.nullcontext(out):
         # Planned again under the lock: another invocation may have moved the runs on meanwhile.
         outcome = StudyOutcome(spec, plan_runs(spec), selected, train=train)
-        outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(), indent=2))
+        outcome.files["study_json"] = write_atomic(out / "study.json", json.dumps(spec.record(out), indent=2))
         evaluations = _train_and_evaluate(outcome, workers, reporter, progress)
         if outcome.stopped_by_signal is None:
             _summarize(outcome, evaluations)
@@ -218,7 +223,7 @@ def _summarize(outcome: StudyOutcome, evaluations: dict[tuple[str, int], RunEval
         )
         for key, path in write_compare(rows, out, title, _reference_lines(outcome.variants)).items():
             outcome.files[f"compare_{key}"] = path
-    outcome.files.update(write_summary(out, outcome.record()))
+    outcome.files.update(write_summary(out, outcome.record(out)))
 
 
 def _levels(

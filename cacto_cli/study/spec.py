@@ -127,14 +127,16 @@ class StudySpec:
         """``<out>/<variant>/s<seed>``."""
         return self.out / variant.folder / f"s{seed}"
 
-    def record(self) -> dict[str, Any]:
-        """The study as plain data (written next to the runs as study.json)."""
+    def record(self, relative_to: Path | None = None) -> dict[str, Any]:
+        """The study as plain data (written next to the runs as study.json); ``relative_to``: its
+        paths relative to that folder (see :func:`portable_path`), else as given."""
         evaluation = self.evaluation
+        where = str if relative_to is None else lambda path: portable_path(path, relative_to)
         return {
-            "study": str(self.path),
+            "study": where(self.path),
             "description": self.description,
-            "base": str(self.base),
-            "out": str(self.out),
+            "base": where(self.base),
+            "out": where(self.out),
             "seeds": list(self.seeds),
             "set": list(self.common),
             "reference": self.reference,
@@ -151,6 +153,17 @@ class StudySpec:
                 "checkpoints": evaluation.checkpoints.describe(),
             },
         }
+
+
+def portable_path(path: str | os.PathLike[str], folder: str | os.PathLike[str]) -> str:
+    """``path`` relative to ``folder`` (``..`` where needed; both taken from the current directory
+    when relative), so that files written into ``folder`` name no machine's absolute paths and
+    resolve wherever ``folder`` is moved with what it refers to; a path on another drive stays
+    absolute."""
+    try:
+        return Path(os.path.relpath(os.path.abspath(path), os.path.abspath(folder))).as_posix()
+    except ValueError:  # Windows: no relative path between two drives
+        return str(Path(path).absolute())
 
 
 class _Checker:

@@ -336,9 +336,13 @@ def _table(columns: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 def markdown(record: Mapping[str, Any]) -> str:
     """summary.md: the variant table, the per-run table and the level table, with what they mean."""
-    head = f"# Study {record['study']}\n\n"
+    head = f"# Study {Path(record['study']).stem}\n\n"
     if record.get("description"):
         head += f"{record['description']}\n\n"
+    head += (
+        f"Study file `{record['study']}`; it and the run directories are named relative to this "
+        "folder (the study directory), in summary.json too.\n\n"
+    )
     head += (
         f"Region `{record['region']}`; medians over the finished seeds of each variant, quartiles in "
         "brackets. Mean with fallback: the region mean of the policy warm start's TO cost, with the "
