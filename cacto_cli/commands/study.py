@@ -89,7 +89,7 @@ def study_command(
     Finished runs are skipped, interrupted ones resumed from their latest checkpoint, and grid results
     come from each run's cache, so a rerun after Ctrl-C only does what is left. Writes compare.csv,
     compare.png (median and quartiles over seeds against TO episodes), summary.md and summary.json
-    into the study directory.
+    into the study directory, their paths relative to it (--json prints them as given).
     """
     set_verbose(verbose)
     again = f"cacto study {path}" + (f" --out {out}" if out is not None else "")
