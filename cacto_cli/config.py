@@ -168,7 +168,8 @@ def read_yaml(path: str | Path, shipped: bool = False) -> dict[str, Any]:
     except FileNotFoundError:
         fallback = shipped_configs.packaged_fallback(path) if shipped else None
         if fallback is None:
-            hint = shipped_configs.missing_hint() if shipped else ""
+            # A relative path may be one written for a checkout: say where the shipped ones are.
+            hint = shipped_configs.missing_hint() if shipped and not path.is_absolute() else ""
             raise UserInputError(f"{path}: file not found{hint}") from None
         log_line(
             f"notice: {path}: no such file here; reading the shipped config {fallback.name!r} "
