@@ -31,6 +31,7 @@ AT_LEAST_TWO = Rule(">= 2", lambda v: v >= 2, "≥ 2")
 # --- the system ------------------------------------------------------------------------------------
 
 
+# --8<-- [start:options]
 @dataclass(frozen=True)
 class PendulumOptions:
     """The ``system:`` options of ``pendulum``: cacto checks each against its type and rule."""
@@ -41,8 +42,11 @@ class PendulumOptions:
     damping: float = option(0.1, "viscous damping b at the pivot", NON_NEGATIVE)
 
 
+# --8<-- [end:options]
+
 # What the pendulum suggests for the task: cacto owns these keys (``task:`` in a configuration),
 # so a user changes the time step, the horizon, the integrator or the torque limit there.
+# --8<-- [start:task]
 PENDULUM_TASK = {
     "dt": 0.05,
     "horizon": 100,
@@ -51,8 +55,10 @@ PENDULUM_TASK = {
     "sampling_high": [math.pi, 6.0],
     "control_max": [5.0],
 }
+# --8<-- [end:task]
 
 
+# --8<-- [start:dynamics]
 def build_pendulum(options: PendulumOptions) -> Dynamics:
     """Damped pendulum, θ = 0 hanging down, torque at the pivot, as continuous dynamics.
 
@@ -89,6 +95,10 @@ def build_pendulum(options: PendulumOptions) -> Dynamics:
     )
 
 
+# --8<-- [end:dynamics]
+
+
+# --8<-- [start:system-plugin]
 PENDULUM = SystemPlugin(
     name="pendulum",
     description="damped pendulum (theta, omega), pivot torque, continuous dynamics",
@@ -98,11 +108,13 @@ PENDULUM = SystemPlugin(
     control_names=("tau",),
     task_defaults=PENDULUM_TASK,
 )
+# --8<-- [end:system-plugin]
 
 
 # --- the cost --------------------------------------------------------------------------------------
 
 
+# --8<-- [start:cost]
 @dataclass(frozen=True)
 class TipTargetOptions:
     """The ``cost:`` options of ``tip_target``."""
@@ -143,11 +155,13 @@ TIP_TARGET = CostPlugin(
     options=TipTargetOptions,
     build=build_tip_target,
 )
+# --8<-- [end:cost]
 
 
 # --- the hooks ------------------------------------------------------------------------------------
 
 
+# --8<-- [start:hooks]
 @cacto_cli.hookimpl
 def cacto_register_systems() -> list[SystemPlugin]:
     """The systems of this plugin."""
@@ -158,3 +172,6 @@ def cacto_register_systems() -> list[SystemPlugin]:
 def cacto_register_costs() -> list[CostPlugin]:
     """The costs of this plugin."""
     return [TIP_TARGET]
+
+
+# --8<-- [end:hooks]

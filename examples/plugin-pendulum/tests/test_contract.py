@@ -15,6 +15,7 @@ from cacto_pendulum.plugin import PENDULUM, TIP_TARGET
 from cacto_cli.testing import PluginContractTest, check_plugin
 
 
+# --8<-- [start:contract]
 class TestPendulumContract(PluginContractTest):
     system_plugin = PENDULUM
     cost_plugin = TIP_TARGET
@@ -35,3 +36,6 @@ def test_check_plugin_reports_what_it_checked() -> None:
     assert report.system.state_names == ("theta", "omega")
     assert report.jacobian_error < 1e-6
     assert report.solve is not None and report.solve.success
+
+
+# --8<-- [end:contract]
