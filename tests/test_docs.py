@@ -6,17 +6,21 @@ the command pages' options and the configuration tables are generated from the c
 
 from __future__ import annotations
 
+import json
+import math
 import re
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from docs_site import DOCS, REPO, load_hooks
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
+from cacto_cli.config import load_config
 
 # The headings of the README before it was split by reader (1,097 lines): each section moved to a
 # page of docs/, under the same heading.
@@ -138,7 +142,8 @@ def test_a_broken_link_fails_the_strict_build(tmp_path: Path) -> None:
     pytest.importorskip("mkdocstrings", reason="needs mkdocstrings-python: pip install 'cacto[docs]'")
     copy = tmp_path / "repo"
     shutil.copytree(DOCS, copy / "docs", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(REPO / "examples" / "plugin-pendulum", copy / "examples" / "plugin-pendulum")
+    for example in ("plugin-pendulum", "urdf-robot"):  # the tutorial includes their files
+        shutil.copytree(REPO / "examples" / example, copy / "examples" / example)
     for name in ("mkdocs.yml", "CHANGELOG.md"):
         shutil.copy(REPO / name, copy / name)
     page = copy / "docs" / "robust-to.md"
@@ -146,3 +151,33 @@ def test_a_broken_link_fails_the_strict_build(tmp_path: Path) -> None:
     result = mkdocs_build(copy / "mkdocs.yml", tmp_path / "site", copy)
     assert result.returncode != 0
     assert "no-such-section" in result.stderr
+
+
+URDF_EXAMPLE = REPO / "examples" / "urdf-robot"
+
+
+def test_the_tutorials_urdf_robot_builds_and_solves() -> None:
+    """docs/plugins.md's URDF robot: the state, limits and tip position it describes, and its solve."""
+    pytest.importorskip("adam.casadi", reason="needs the robots extra: pip install 'cacto[robots]'")
+
+    urdf = f"system.urdf={URDF_EXAMPLE / 'two_link.urdf'}"
+    loaded = load_config(URDF_EXAMPLE / "two_link.yaml", [urdf])
+    system = loaded.system
+    assert system.state_names == ("q_shoulder", "q_elbow", "v_shoulder", "v_elbow")
+    assert np.asarray(system.control_max).tolist() == [10.0, 10.0]  # the URDF's effort limits
+
+    def tip(q1: float, q2: float) -> list[float]:  # two 1 m rods
+        return [math.cos(q1) + math.cos(q1 + q2), math.sin(q1) + math.sin(q1 + q2)]
+
+    for q in ([0.0, 0.0], [math.pi / 2, 0.0], [0.3, 1.1]):
+        position = np.asarray(system.end_effector(np.array([*q, 0.0, 0.0]))).ravel()[:2]
+        assert np.allclose(position, tip(*q), atol=1e-9)
+
+    result = CliRunner().invoke(
+        app, ["solve", str(URDF_EXAMPLE / "two_link.yaml"), "--set", urdf, "--x0", "0,0,0,0", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    solved = json.loads(result.stdout)
+    assert solved["success"]
+    q1, q2 = solved["states"][-1][:2]
+    assert np.hypot(*(np.array(tip(q1, q2)) - [0.0, 1.5])) < 1e-3
