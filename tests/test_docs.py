@@ -63,6 +63,15 @@ def test_the_readme_is_short_and_keeps_its_test_command() -> None:
     assert any("python -m pytest -q" in block for block in fenced), "CI runs the README's test command"
 
 
+def test_the_readmes_links_lead_to_files() -> None:
+    """The README is read on the forge, not in the site: its relative links are paths of the repository."""
+    text = (REPO / "README.md").read_text()
+    links = [link.split("#")[0] for link in re.findall(r"\]\(([^)]+)\)", text) if "://" not in link]
+    assert links and all((REPO / link).exists() for link in links), [
+        link for link in links if not (REPO / link).exists()
+    ]
+
+
 def test_every_section_of_the_old_readme_is_a_heading_in_docs() -> None:
     hooks = load_hooks()
     found = {title.strip() for text in docs_pages().values() for title in hooks.headings(text)}
@@ -88,8 +97,6 @@ def test_a_command_without_a_page_gets_one_from_its_help() -> None:
     hooks = load_hooks()
     page = hooks.expand(hooks.generated_command_page("export"), "commands/export.md")
     assert page.startswith("# `cacto export`") and "`--format <str>`" in page
-    # every shipped command has its own hand-written page today
-    assert all((DOCS / "commands" / f"{name}.md").exists() for name in hooks.command_names())
 
 
 def test_generated_links_point_at_the_page_with_the_heading() -> None:
@@ -136,21 +143,41 @@ def test_the_site_builds_strictly_with_the_generated_pages(tmp_path: Path) -> No
     assert "cacto_register_systems" in (site / "api" / "index.html").read_text()
 
 
-def test_a_broken_link_fails_the_strict_build(tmp_path: Path) -> None:
-    pytest.importorskip("mkdocs", reason="needs mkdocs: pip install 'cacto[docs]'")
-    pytest.importorskip("material", reason="needs mkdocs-material: pip install 'cacto[docs]'")
-    pytest.importorskip("mkdocstrings", reason="needs mkdocstrings-python: pip install 'cacto[docs]'")
+def site_copy(tmp_path: Path) -> Path:
+    """What the site build reads, copied: docs/, mkdocs.yml and the files the pages include."""
+    for module in ("mkdocs", "material", "mkdocstrings"):
+        pytest.importorskip(module, reason=f"needs {module}: pip install 'cacto[docs]'")
     copy = tmp_path / "repo"
     shutil.copytree(DOCS, copy / "docs", ignore=shutil.ignore_patterns("__pycache__"))
     for example in ("plugin-pendulum", "urdf-robot"):  # the tutorial includes their files
         shutil.copytree(REPO / "examples" / example, copy / "examples" / example)
     for name in ("mkdocs.yml", "CHANGELOG.md"):
         shutil.copy(REPO / name, copy / name)
+    return copy
+
+
+def test_a_broken_link_fails_the_strict_build(tmp_path: Path) -> None:
+    copy = site_copy(tmp_path)
     page = copy / "docs" / "robust-to.md"
     page.write_text(page.read_text() + "\nSee [the options](training.md#no-such-section).\n")
     result = mkdocs_build(copy / "mkdocs.yml", tmp_path / "site", copy)
     assert result.returncode != 0
     assert "no-such-section" in result.stderr
+
+
+def test_a_command_without_a_page_gets_one_in_the_site_and_its_nav(tmp_path: Path) -> None:
+    copy = site_copy(tmp_path)
+    (copy / "docs" / "commands" / "solve.md").unlink()
+    config = copy / "mkdocs.yml"
+    config.write_text(config.read_text().replace("      - cacto solve: commands/solve.md\n", ""))
+    assert "commands/solve.md" not in config.read_text()
+    result = mkdocs_build(config, tmp_path / "site", copy)
+    # a page left out of the nav is a warning (validation.omitted_files): passing means it was added
+    assert result.returncode == 0, result.stderr[-4000:]
+    page = (tmp_path / "site" / "commands" / "solve" / "index.html").read_text()
+    assert "Usage: cacto solve" in page and "--x0" in page
+    index = (tmp_path / "site" / "commands" / "index.html").read_text()
+    assert 'href="solve/"' in index  # in the nav and in the list of commands
 
 
 URDF_EXAMPLE = REPO / "examples" / "urdf-robot"

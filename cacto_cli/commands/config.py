@@ -82,7 +82,7 @@ def show_command(
 @config_app.command("schema")
 def schema_command() -> None:
     """Print the configuration tables of the framework's sections and of the task (Markdown, as in
-    the README)."""
+    the documentation's configuration reference)."""
     typer.echo(markdown_table())
     typer.echo()
     typer.echo(task_markdown_table())
