@@ -80,7 +80,8 @@ def _render(command: Any, name: str, parent: Any, level: int) -> str:
             continue
         names, help_text = record
         if param.param_type_name == "argument":
-            names = f"{param.name.upper()} {names.split(' ', 1)[1] if ' ' in names else ''}".strip()
+            shown = param.metavar or param.name.upper()  # as the usage line names it
+            names = f"{shown} {names.split(' ', 1)[1] if ' ' in names else ''}".strip()
         rows.append(f"| `{names}` | {_cell(help_text)} |")
     rows.append("| `--help`, `-h` | Show the command's help and exit. |")
     out += ["", "| option | meaning |", "| --- | --- |", *rows]
@@ -159,6 +160,17 @@ def _commands_section(nav: list[Any]) -> list[Any]:
     return []
 
 
+def _nav_uris(nav: Any) -> list[str]:
+    """The page paths of a nav configuration, in order."""
+    if isinstance(nav, str):
+        return [nav]
+    if isinstance(nav, dict):
+        return [uri for value in nav.values() for uri in _nav_uris(value)]
+    if isinstance(nav, list):
+        return [uri for item in nav for uri in _nav_uris(item)]
+    return []
+
+
 # --- mkdocs events ---------------------------------------------------------------------------------
 
 
@@ -174,7 +186,10 @@ def on_files(files: Any, config: Any) -> Any:
         if uri not in listed:  # a new command joins the nav's Commands section by itself
             commands_nav.append({f"cacto {name}": uri})
     _ANCHORS.clear()
-    for file in files.documentation_pages():
+    # a heading found on several pages (Results and Performance repeat some) links to the first in the nav
+    order = {uri: rank for rank, uri in enumerate(_nav_uris(config["nav"] or []))}
+    pages = sorted(files.documentation_pages(), key=lambda file: order.get(file.src_uri, len(order)))
+    for file in pages:
         for title in headings(file.content_string):
             _ANCHORS.setdefault(slugify(re.sub(r"[`*]", "", title), "-"), file.src_uri)
     return files

@@ -141,6 +141,8 @@ def test_the_site_builds_strictly_with_the_generated_pages(tmp_path: Path) -> No
         assert needle in plugin_source and needle.split()[-1] in tutorial
     assert "--8&lt;--" not in tutorial and "[start:" not in tutorial
     assert "cacto_register_systems" in (site / "api" / "index.html").read_text()
+    # the settings' links to sections go to the page that explains them (not Performance's namesake)
+    assert 'href="../training/#biased-initial-states"' in configuration
 
 
 def site_copy(tmp_path: Path) -> Path:
