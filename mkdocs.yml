@@ -56,6 +56,7 @@ validation:
 nav:
   - Home: index.md
   - Getting started: getting-started.md
+  - Installing: installing.md
   - Commands:
       - commands/index.md
       - cacto systems: commands/systems.md
@@ -66,6 +67,7 @@ nav:
       - cacto export: commands/export.md
       - cacto solve: commands/solve.md
       - cacto config: commands/config.md
+      - cacto configs: commands/configs.md
       # New commands (e.g. configs, animate, simulate, runs) go here; until they have a page of their
       # own, docs/hooks.py generates one from their --help.
   - Configuration: configuration.md
