@@ -84,7 +84,8 @@ class _Loader(yaml.SafeLoader):
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``lr: 1e-3`` would
     silently be the string "1e-3". It refuses nesting deeper than ``MAX_DEPTH`` while composing
-    (before Python's recursion limit is reached); nothing else differs from ``yaml.safe_load``.
+    (before Python's recursion limit is reached) and a key given twice in one mapping (PyYAML keeps
+    the second silently); nothing else differs from ``yaml.safe_load``.
     """
 
     _depth = 0
@@ -98,6 +99,28 @@ class _Loader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        """A mapping; a key given twice is a YAML error naming both lines (PyYAML keeps the last).
+
+        Only the mapping's own keys count: what a ``<<`` merge brings may be overridden, as YAML says.
+        """
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: the constructor reports it
+                    continue
+                line = key_node.start_mark.line + 1
+                if first is not None:
+                    problem = f"duplicate key {brief(key)} (first on line {first}, again on line {line})"
+                    raise yaml.constructor.ConstructorError(None, None, problem, key_node.start_mark)
+                seen[key] = line
+        return super().construct_mapping(node, deep)
 
 
 _Loader.add_implicit_resolver(

@@ -37,11 +37,36 @@ def fsync_dir(directory: str | os.PathLike[str]) -> None:
         os.close(fd)
 
 
+def current_umask() -> int:
+    """The process's umask, read without changing it (``/proc``), else by setting and restoring it."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def temporary_file(target: str | os.PathLike[str]) -> tuple[int, str]:
+    """A new file next to ``target`` for an atomic replace: an unpredictable name, opened exclusively
+    (a planted symlink is never followed), with the mode a file the user creates gets (0666 less the
+    umask, as other tools write), not mkstemp's private 0600, so a shared run directory is readable."""
+    target = Path(target)
+    fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    with contextlib.suppress(OSError):  # a file system without modes: what mkstemp gave stays
+        os.fchmod(fd, 0o666 & ~current_umask())
+    return fd, name
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
-    """Replace ``path`` by ``data`` all at once: a temporary file of an unpredictable name in the
-    same directory (opened exclusively, so a planted symlink is never followed), fsynced, renamed."""
+    """Replace ``path`` by ``data`` all at once: a :func:`temporary_file` in the same directory,
+    fsynced, renamed."""
     target = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp_name = temporary_file(target)
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)

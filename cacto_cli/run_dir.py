@@ -139,8 +139,12 @@ class RunDir:
         if _holds_files(folder):  # another process created this run in the meantime
             run.release()
             raise RunDirExistsError(str(folder))
-        run.checkpoint_dir.mkdir(exist_ok=True)
-        dump_config(run.resolved, run.config_path)
+        try:
+            run.checkpoint_dir.mkdir(exist_ok=True)
+            dump_config(run.resolved, run.config_path)
+        except BaseException:  # a signal or a full disk half-way: no half-made run is left behind
+            run.remove()
+            raise
         if loaded is not None:
             run.__dict__["loaded"] = loaded  # the cached_property's slot
         return run

@@ -10,7 +10,6 @@ import hashlib
 import json
 import os
 import random
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -20,7 +19,7 @@ import numpy as np
 import torch
 
 from cacto_cli.errors import UserInputError
-from cacto_cli.files import crash_point, fsync_dir
+from cacto_cli.files import crash_point, fsync_dir, temporary_file
 
 __all__ = [
     "atomic_h5_write",
@@ -57,7 +56,7 @@ def atomic_h5_write(path: str | os.PathLike[str]) -> Iterator[h5py.File]:
     """
     target = Path(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    fd, tmp_name = temporary_file(target)  # the umask's mode, not mkstemp's 0600
     os.close(fd)
     tmp = Path(tmp_name)
     try:

@@ -21,7 +21,11 @@ from typer._click import exceptions as click_errors  # Typer's own copy of Click
 from typer.core import TyperGroup
 
 from cacto_cli import __version__
-from cacto_cli.errors import CactoError, InvalidArgument
+from cacto_cli.errors import CactoError, InvalidArgument, Terminated
+
+# The exit codes of a shell for a process ended by SIGINT and by SIGTERM (128 + the signal).
+INTERRUPTED_EXIT = 130
+TERMINATED_EXIT = 143
 
 # The longest error line printed; a longer message is cut (it names file and key first).
 MESSAGE_LIMIT = 600
@@ -63,6 +67,21 @@ class CactoGroup(TyperGroup):
         if not standalone_mode:
             return result
         sys.exit(result if isinstance(result, int) else 0)
+
+    def invoke(self, ctx: Any) -> Any:
+        """Run the command; Ctrl-C is one line and exit 130, SIGTERM one line and exit 143.
+
+        Typer would turn every KeyboardInterrupt, :class:`~cacto_cli.errors.Terminated` included,
+        into a silent 130, so both are handled here, inside its handler.
+        """
+        try:
+            return super().invoke(ctx)
+        except Terminated:
+            err_console.print("terminated")
+            raise typer.Exit(TERMINATED_EXIT) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted")
+            raise typer.Exit(INTERRUPTED_EXIT) from None
 
 
 app = typer.Typer(

@@ -11,8 +11,21 @@ import typer
 from cacto_cli.commands._app import app, err_console, run_command
 from cacto_cli.commands.options import parse_state
 from cacto_cli.config import load_config
-from cacto_cli.errors import UserInputError
+from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.to.single import solve_one
+
+
+def check_plot_format(plot: str | Path) -> None:
+    """Refuse a figure file name whose suffix matplotlib cannot write (``InvalidArgument`` ``plot``)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    supported = FigureCanvasBase.get_supported_filetypes()
+    suffix = Path(plot).suffix.lower().lstrip(".")
+    if suffix and suffix not in supported:
+        formats = ", ".join(sorted(supported))
+        raise InvalidArgument(
+            "plot", f"cannot write a .{suffix} figure; supported formats: {formats}", item=str(plot)
+        )
 
 
 def solve_from_config(
@@ -26,6 +39,8 @@ def solve_from_config(
 
     The solve runs in a worker process, so ``to.max_seconds`` holds whatever the solver does.
     """
+    if plot is not None:
+        check_plot_format(plot)  # before the solve, not after it
     loaded = load_config(config, overrides)
     system = loaded.system
     x_init = parse_state(x0, system.state_names)

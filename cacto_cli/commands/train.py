@@ -103,8 +103,8 @@ def start_training(
             raise UserInputError(
                 f"{exc}; pass --resume {target} to continue it or choose another --run-dir"
             ) from None
-        reporter.line(f"run directory: {run.path}")
         try:
+            reporter.line(f"run directory: {run.path}")
             run.check_writable()
             return train(run, n_workers, False, iterations, reporter)
         except BaseException:

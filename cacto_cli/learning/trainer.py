@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cacto_cli.errors import InternalFailure, UserInputError
+from cacto_cli.errors import InternalFailure, Terminated, UserInputError
 from cacto_cli.files import crash_point, fsync_dir
 from cacto_cli.learning.biased_sampling import (
     BiasedDraw,
@@ -35,6 +35,7 @@ from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate
 from cacto_cli.learning.lr_schedule import learning_rate, lr_factor, set_learning_rate
 from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.learning.networks import Actor, Critic
+from cacto_cli.learning.phase_checks import check_phase_stored
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.rollout import policy_rollout
@@ -520,6 +521,7 @@ class Trainer:
             )
         if records:
             self.buffer.add({key: np.concatenate([r[key] for r in records]) for key in records[0]})
+        check_phase_stored(results, len(self.buffer), label, self.reporter.line)  # stops on an empty buffer
         self.counters.to_episodes += len(tasks)
         self.counters.to_failures += failures
         self.counters.to_fallbacks += phase.fallbacks
@@ -612,9 +614,10 @@ class Trainer:
                 )
                 stats, td_errors = self.network_update(batch, w)
                 if not all(math.isfinite(v) for v in asdict(stats).values()):
+                    last = self.run.latest_checkpoint()  # none yet: a new run's directory is removed
+                    where = f"the last good checkpoint is {last}" if last else "no checkpoint was written yet"
                     raise InternalFailure(
-                        f"non-finite loss at update {self.counters.updates + 1} ({asdict(stats)}); "
-                        f"the last good checkpoint is in {self.run.checkpoint_dir}"
+                        f"non-finite loss at update {self.counters.updates + 1} ({asdict(stats)}); {where}"
                     )
                 if self.buffer.prioritized:
                     self.buffer.update_priorities(indices, td_errors.cpu().numpy())
@@ -723,7 +726,7 @@ def train(
 
     def request_stop(signum: int, _frame: Any) -> None:
         if trainer.stop_signal is not None:  # second signal: stop now, the last checkpoint stays
-            raise KeyboardInterrupt
+            raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
         trainer.stop_signal = signum
         reporter.line("stopping: finishing the current step, then writing a checkpoint ...")
 
