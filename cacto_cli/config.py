@@ -35,7 +35,7 @@ from cacto_cli.settings import (
     Settings,
     resolve_section,
 )
-from cacto_cli.task import TASK_KEYS, resolve_task, split_legacy_keys
+from cacto_cli.task import MAX_MAGNITUDE, TASK_KEYS, resolve_task, split_legacy_keys
 
 __all__ = [
     "PLUGIN_SECTIONS",
@@ -263,6 +263,26 @@ def _is_number_list(default: Any) -> bool:
     )
 
 
+def _check_magnitudes(source: str, key: str, value: Any) -> None:
+    """Every number in an option declared as a mapping (nested lists and mappings included) is
+    finite and within ±MAX_MAGNITUDE, as a schema's options are; the plugin checks the rest."""
+    if isinstance(value, bool):
+        return
+    if isinstance(value, NUMBER):
+        if not math.isfinite(value) or abs(value) > MAX_MAGNITUDE:
+            raise ConfigError(
+                source,
+                key,
+                f"must be a number in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {brief(value)}",
+            )
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            _check_magnitudes(source, f"{key}[{i}]", item)
+    elif isinstance(value, dict):
+        for name, item in value.items():
+            _check_magnitudes(source, f"{key}.{name}", item)
+
+
 def _validate_plugin_section(
     source: str, section: str, raw: Mapping[str, Any], options: Mapping[str, Any] | type
 ) -> dict[str, Any]:
@@ -293,6 +313,7 @@ def _validate_plugin_section(
                     raise ConfigError(
                         source, f"{section}.{key}[{i}]", f"expected a finite number, got {brief(item)}"
                     )
+        _check_magnitudes(source, f"{section}.{key}", value)
         out[key] = float(value) if kind == NUMBER else value
     return out
 

@@ -13,7 +13,8 @@ the option's type, nested values are the plugin's to check) or as a dataclass (v
         goal: tuple[float, float] = option((-7.0, 0.0), "goal position")
         obstacles: list[Obstacle] = option([], "ellipse obstacles")
 
-The framework then checks every value against the schema, nested ones included, and reports one
+The framework then checks every value against the schema, nested ones included (every number also
+within ±``task.MAX_MAGNITUDE``, whatever its rule), and reports one
 line per problem with its key (``cost.obstacles[0].a: must be > 0, got -1.0``); ``build`` receives an
 instance of the dataclass. Supported types: ``float``, ``int``, ``bool``, ``str``, ``Literal`` of
 strings, ``tuple[T, ...]``/``list[T]`` (any length), ``tuple[T, T]`` (that length), a nested
@@ -36,6 +37,7 @@ from typing import Any, Literal
 
 from cacto_cli.errors import brief, suggest
 from cacto_cli.settings import Rule
+from cacto_cli.task import MAX_MAGNITUDE
 
 __all__ = [
     "OptionError",
@@ -213,6 +215,8 @@ def convert(annotation: Any, value: Any, key: str, rule: Rule | None = None) -> 
         converted = value
     else:
         raise TypeError(f"unsupported option type {annotation!r}")
+    if isinstance(converted, NUMBER) and abs(converted) > MAX_MAGNITUDE:  # whatever the rule says
+        raise OptionError(key, f"must be in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {_got(value)}")
     if rule is not None and not rule.check(converted):
         raise OptionError(key, f"must be {rule.text}, got {_got(value)}")
     return converted

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from cacto_cli.errors import ConfigError, InvalidArgument, brief, suggest
-from cacto_cli.task import TaskSettings
+from cacto_cli.task import MAX_HORIZON, MAX_MAGNITUDE, TaskSettings
 
 # --------------------------------------------------------------------------------------------------
 # Declaring a field
@@ -43,22 +43,68 @@ class Rule:
         return self.shown or self.text
 
 
+def _number_text(value: float) -> str:
+    return f"{value:d}" if isinstance(value, int) else f"{value:g}"
+
+
+def in_range(low: float, high: float, *, open_low: bool = False) -> Rule:
+    """A closed range ``[low, high]`` (``(low, high]`` with ``open_low``); integers as ``low..high``.
+
+    Every number of the schema has an upper bound: a value that passes must fit what the solver's
+    C ``int``, float64 arithmetic and the machine's memory allow, so a typo is refused here with the
+    limit in the message instead of reaching the allocator or the C++ layer.
+    """
+    if isinstance(low, int) and isinstance(high, int) and not open_low:
+        text = f"in {low}..{high}"
+        shown = f"{_number_text(low)} … {_number_text(high)}"
+    else:
+        text = f"in {'(' if open_low else '['}{_number_text(low)}, {_number_text(high)}]"
+        shown = text[3:]
+    if open_low:
+        return Rule(text, lambda v: low < v <= high, shown)
+    return Rule(text, lambda v: low <= v <= high, shown)
+
+
+# MAX_MAGNITUDE (cacto_cli.task): the largest number taken without a range of its own.
+MAGNITUDE = Rule(f"in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]", lambda v: abs(v) <= MAX_MAGNITUDE)
+# Counts: at most what a loop of a day or an array of a few GiB can hold; the solvers take C ints.
+MAX_COUNT = 10**9
+# Signs only, for plugin options: a plugin option also stays within MAX_MAGNITUDE (plugin_options).
 POSITIVE = Rule("> 0", lambda v: v > 0)
 NON_NEGATIVE = Rule(">= 0", lambda v: v >= 0, "≥ 0")
+AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
 UNIT_INTERVAL = Rule("in (0, 1]", lambda v: 0 < v <= 1, "(0, 1]")
 FRACTION = Rule("in [0, 1]", lambda v: 0 <= v <= 1, "[0, 1]")
-AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
 CANDIDATES = Rule("in 2..1024", lambda v: 2 <= v <= 1024, "2 … 1024")
 PRINT_LEVEL = Rule("in 0..12", lambda v: 0 <= v <= 12, "0..12")
+TOLERANCE = in_range(0.0, 1e6, open_low=True)
+SECONDS = in_range(0.0, 1e6, open_low=True)  # about 11 days
 # Bounds that keep a typo from starting thousands of processes or overflowing a seed.
 MAX_WORKERS = 1024
 SEED = Rule("in [0, 2**32)", lambda v: 0 <= v < 2**32, "0 … 2³²−1")
 WORKERS = Rule(f"in 0..{MAX_WORKERS}", lambda v: 0 <= v <= MAX_WORKERS, f"0 … {MAX_WORKERS}")
-POSITIVE_INTEGERS = Rule(
-    "a list of positive integers",
-    lambda v: len(v) > 0 and all(isinstance(k, int) and not isinstance(k, bool) and k > 0 for k in v),
-    "positive integers",
-)
+# The widest layer (a 16384 × 16384 float32 weight matrix is 1 GiB) and the most layers.
+MAX_WIDTH = 16384
+MAX_LAYERS = 64
+MAX_LIST = 10_000
+
+
+def positive_integers(high: int, longest: int) -> Rule:
+    """A non-empty list of at most ``longest`` integers in 1..``high``."""
+    return Rule(
+        f"a list of 1 to {longest} integers in 1..{high}",
+        lambda v: (
+            0 < len(v) <= longest
+            and all(isinstance(k, int) and not isinstance(k, bool) and 0 < k <= high for k in v)
+        ),
+        f"1 to {longest} integers in 1 … {high}",
+    )
+
+
+POSITIVE_INTEGERS = positive_integers(MAX_COUNT, MAX_LIST)
+HIDDEN = positive_integers(MAX_WIDTH, MAX_LAYERS)
+LEARNING_RATE = in_range(0.0, 10.0, open_low=True)
+REGULARIZATION = in_range(0.0, 1e6)
 
 
 def setting(default: Any, help: str, rule: Rule | None = None, shown: str = "") -> Any:
@@ -80,23 +126,23 @@ class TOSettings:
     solver: Literal["fatrop", "ipopt"] = setting(
         "fatrop", "NLP solver: fatrop (structure-exploiting interior point) or ipopt (with MUMPS)"
     )
-    tol: float = setting(1e-6, "convergence tolerance of the solver", POSITIVE, "1e-06")
-    max_iter: int = setting(1000, "iteration limit of one solve", POSITIVE)
+    tol: float = setting(1e-6, "convergence tolerance of the solver", TOLERANCE, "1e-06")
+    max_iter: int = setting(1000, "iteration limit of one solve", in_range(1, 10**7))
     print_level: int = setting(0, "solver verbosity (0: silent, output captured per solve)", PRINT_LEVEL)
     control_bounds: Literal["penalty", "hard"] = setting(
         "penalty", "control limits as the cost's penalty only, or also as hard bounds in the NLP"
     )
     linear_solver: Literal["mumps"] = setting("mumps", "IPOPT's linear solver (no HSL here)")
-    acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", POSITIVE, "1e-04")
-    max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", POSITIVE)
-    solver_cache_mb: int = setting(768, "solver memory per worker", POSITIVE)
+    acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", TOLERANCE, "1e-04")
+    max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", SECONDS)
+    solver_cache_mb: int = setting(768, "solver memory per worker", in_range(1, 2**20))
     fallback: Literal["naive", "none"] = setting(
         "naive", "training: re-solve failed warm-started problems from the naive warm start"
     )
     warm_start_limit: float = setting(
         10.0,
         "a warm start beyond this multiple of the sampling box or of `control_max` is not used",
-        AT_LEAST_ONE,
+        in_range(1.0, 1e6),
     )
 
 
@@ -104,7 +150,7 @@ class TOSettings:
 class TrainingSettings:
     """``training:``: the CACTO-SL loop, the networks' optimization and the replay buffer."""
 
-    e_update: int = setting(200, "TO problems per iteration", POSITIVE)
+    e_update: int = setting(200, "TO problems per iteration", in_range(1, 10**6))
     full_horizon_fraction: float = setting(
         0.5,
         "share of each TO phase's episodes started at t = 0; the others, and all of them in the "
@@ -136,13 +182,17 @@ class TrainingSettings:
     updates_per_iteration: tuple[int, ...] = setting(
         [1000, 4000, 7000, 10000, 13000, 16000],
         "K: network updates of each iteration, the last entry repeating",
-        POSITIVE_INTEGERS,
+        positive_integers(MAX_COUNT, MAX_LIST),
     )
-    max_updates: int = setting(50000, "training stops after this many network updates", POSITIVE)
-    batch_size: int = setting(128, "replay-buffer records per update", POSITIVE)
-    buffer_size: int = setting(65536, "replay-buffer capacity (records)", POSITIVE)
-    lr_critic: float = setting(5e-4, "Adam learning rate of the critic", POSITIVE, "5e-04")
-    lr_actor: float = setting(1e-3, "Adam learning rate of the actor", POSITIVE, "1e-03")
+    max_updates: int = setting(
+        50000, "training stops after this many network updates", in_range(1, MAX_COUNT)
+    )
+    batch_size: int = setting(128, "replay-buffer records per update", in_range(1, 2**20))
+    buffer_size: int = setting(
+        65536, "replay-buffer capacity (records; also bounded by memory)", in_range(1, MAX_COUNT)
+    )
+    lr_critic: float = setting(5e-4, "Adam learning rate of the critic", LEARNING_RATE, "5e-04")
+    lr_actor: float = setting(1e-3, "Adam learning rate of the actor", LEARNING_RATE, "1e-03")
     lr_schedule: Literal["constant", "cosine"] = setting(
         "constant",
         "both learning rates over the run: `constant`, or `cosine` from `lr_critic` and `lr_actor` "
@@ -152,18 +202,18 @@ class TrainingSettings:
         0.1, "cosine schedule: the fraction of each initial learning rate reached at `max_updates`", FRACTION
     )
     tau: float = setting(1e-3, "target critic soft update", UNIT_INTERVAL, "1e-03")
-    td_steps: int = setting(50, "L: steps of the TD(L) critic target", NON_NEGATIVE)
+    td_steps: int = setting(50, "L: steps of the TD(L) critic target", in_range(0, MAX_HORIZON))
     monte_carlo: bool = setting(False, "critic target: the full cost-to-go instead of TD(L)")
-    k_s: float = setting(1e3, "Sobolev weight; 0 is plain CACTO", NON_NEGATIVE, "1000.0")
+    k_s: float = setting(1e3, "Sobolev weight; 0 is plain CACTO", in_range(0.0, MAX_MAGNITUDE), "1000.0")
     reg_l1: float = setting(
-        0.0, "actor L1 regularization; the reference uses 1e-2, see docs/results.md", NON_NEGATIVE
+        0.0, "actor L1 regularization; the reference uses 1e-2, see docs/results.md", REGULARIZATION
     )
-    reg_l2: float = setting(0.0, "actor L2 regularization", NON_NEGATIVE)
+    reg_l2: float = setting(0.0, "actor L2 regularization", REGULARIZATION)
     prioritized: bool = setting(False, "prioritized experience replay")
-    prioritized_alpha: float = setting(0.6, "priority exponent α", NON_NEGATIVE)
-    prioritized_beta: float = setting(0.4, "importance-weight exponent β", NON_NEGATIVE)
-    prioritized_epsilon: float = setting(1e-6, "priority offset ε", POSITIVE, "1e-06")
-    checkpoint_every: int = setting(5000, "updates between checkpoints", POSITIVE)
+    prioritized_alpha: float = setting(0.6, "priority exponent α", FRACTION)
+    prioritized_beta: float = setting(0.4, "importance-weight exponent β", FRACTION)
+    prioritized_epsilon: float = setting(1e-6, "priority offset ε", UNIT_INTERVAL, "1e-06")
+    checkpoint_every: int = setting(5000, "updates between checkpoints", in_range(1, MAX_COUNT))
     device: Literal["cpu", "cuda", "auto"] = setting("cpu", "where the networks train")
     compile: Literal["auto", "true", "false"] = setting(
         "auto",
@@ -178,9 +228,11 @@ class NetworkSettings:
     """``networks:``: the critic's and the actor's architecture."""
 
     critic_type: Literal["sine", "elu", "relu", "sine-elu"] = setting("sine", "critic activations")
-    critic_hidden: tuple[int, ...] = setting([64, 64, 128, 128], "critic hidden widths", POSITIVE_INTEGERS)
-    omega0: float = setting(10.0, "SIREN ω0; the reference uses 30, see docs/results.md", POSITIVE)
-    actor_hidden: tuple[int, ...] = setting([256, 256], "actor hidden widths", POSITIVE_INTEGERS)
+    critic_hidden: tuple[int, ...] = setting([64, 64, 128, 128], "critic hidden widths", HIDDEN)
+    omega0: float = setting(
+        10.0, "SIREN ω0; the reference uses 30, see docs/results.md", in_range(0.0, 1e4, open_low=True)
+    )
+    actor_hidden: tuple[int, ...] = setting([256, 256], "actor hidden widths", HIDDEN)
     actor_output: Literal["linear", "tanh"] = setting(
         "linear", "`tanh`: u_max·tanh, the policy stays within the control limits"
     )
@@ -216,7 +268,7 @@ class ExecutorSettings:
         0,
         "`ray`: problems sent to an actor in one call, answered in one message (none started after "
         "0.5 s of the call); 0: by the queue and the solve time (up to 8, one near the end)",
-        NON_NEGATIVE,
+        in_range(0, 1024),
     )
 
 
@@ -225,7 +277,7 @@ class EvaluationSettings:
     """``evaluation:``: the regions a config adds to its system's, and the figures of grid-eval."""
 
     regions: Mapping[str, Any] = setting({}, "regions a config adds to its system's (see below)")
-    rollout_points: int = setting(6, "rollouts drawn in grid-eval's trajectories.png", NON_NEGATIVE)
+    rollout_points: int = setting(6, "rollouts drawn in grid-eval's trajectories.png", in_range(0, 10_000))
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,14 @@ from cacto_cli.integrators import INTEGRATORS
 
 # The longest horizon (time steps): a TO problem of more stages needs gigabytes per solver.
 MAX_HORIZON = 10_000
+# The largest magnitude of a number the configuration takes without a range of its own (plugin
+# options, task vectors): squares and products of such numbers stay far from float64's overflow.
+MAX_MAGNITUDE = 1e9
+# The longest time step (s), the most integrator substeps per step (each one is expanded in the
+# symbolic dynamics) and the most evaluation states.
+MAX_DT = 1e3
+MAX_SUBSTEPS = 1000
+MAX_EVALUATION_STATES = 10_000
 
 VECTOR_KEYS = ("sampling_low", "sampling_high", "state_scale", "control_max")
 TASK_KEYS = (
@@ -102,6 +110,10 @@ class TaskSettings:
 def _number(source: str, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(source, key, f"expected a finite number, got {brief(value)}")
+    if abs(value) > MAX_MAGNITUDE:
+        raise ConfigError(
+            source, key, f"must be in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {brief(value)}"
+        )
     return float(value)
 
 
@@ -120,8 +132,8 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
         if value is None:
             return None
         dt = _number(source, name, value)
-        if dt <= 0:
-            raise ConfigError(source, name, f"must be > 0, got {brief(value)}")
+        if not 0 < dt <= MAX_DT:
+            raise ConfigError(source, name, f"must be in (0, {MAX_DT:g}], got {brief(value)}")
         return dt
     if key == "horizon":
         if value is None:
@@ -137,8 +149,12 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
             )
         return value
     if key == "substeps":
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ConfigError(source, name, f"must be an integer >= 1 or null, got {brief(value)}")
+        if value is not None and (
+            isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_SUBSTEPS
+        ):
+            raise ConfigError(
+                source, name, f"must be an integer in 1..{MAX_SUBSTEPS} or null, got {brief(value)}"
+            )
         return value
     if key in VECTOR_KEYS:
         vector = _vector(source, name, value)
@@ -150,9 +166,12 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
     if key == "evaluation_states":
         if value is None:
             return None
-        if not isinstance(value, list) or not value:
+        if not isinstance(value, list) or not value or len(value) > MAX_EVALUATION_STATES:
             raise ConfigError(
-                source, name, f"expected a list of states (lists of numbers), got {brief(value)}"
+                source,
+                name,
+                f"expected a list of 1 to {MAX_EVALUATION_STATES} states (lists of numbers), "
+                f"got {brief(value)}",
             )
         rows = [_vector(source, f"{name}[{i}]", row) for i, row in enumerate(value)]
         return rows

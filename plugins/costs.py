@@ -13,7 +13,7 @@ from cacto_cli import hookimpl
 from cacto_cli.contracts import Cost, CostPlugin, CostTerm, Ellipse, Marker, PluginOptionError, System
 from cacto_cli.cost_terms import control_limit_penalty
 from cacto_cli.plugin_options import as_options, option
-from cacto_cli.settings import POSITIVE
+from cacto_cli.settings import NON_NEGATIVE, POSITIVE
 
 
 def softplus(z: Any, alpha: float) -> Any:
@@ -49,9 +49,9 @@ class ReachAvoidOptions:
         [Obstacle((-2.0, 0.0), 6.0, 10.0), Obstacle((3.0, 4.0), 12.0, 4.0), Obstacle((3.0, -4.0), 12.0, 4.0)],
         "ellipse obstacles, each {center: [x, y], a: full axis along x, b: full axis along y}",
     )
-    w_d: float = option(100.0, "weight of the squared distance to the goal")
-    w_p: float = option(5e5, "depth of the valley around the goal")
-    w_ob: float = option(5e6, "weight of each obstacle")
+    w_d: float = option(100.0, "weight of the squared distance to the goal", NON_NEGATIVE)
+    w_p: float = option(5e5, "depth of the valley around the goal", NON_NEGATIVE)
+    w_ob: float = option(5e6, "weight of each obstacle", NON_NEGATIVE)
     w_u: float = option(10.0, "weight of the control effort; the bound penalty has weight 1/w_u", POSITIVE)
     alpha: float = option(50.0, "softplus sharpness of the obstacles", POSITIVE)
     alpha2: float = option(5.0, "softplus sharpness of the valley", POSITIVE)
@@ -182,7 +182,7 @@ class ThreeMinimaOptions:
     centers: list[float] = option([-3.0, 0.0, 3.0], "centres of the Gaussian wells")
     depths: list[float] = option([1.0, 2.0, 3.0], "depth of each well (as many as centers)")
     width: float = option(0.7, "standard deviation of every well", POSITIVE)
-    bowl: float = option(0.05, "curvature of the quadratic bowl")
+    bowl: float = option(0.05, "curvature of the quadratic bowl", NON_NEGATIVE)
     w_u: float = option(0.1, "weight of the control effort; the bound penalty has weight 1/w_u", POSITIVE)
     scale: float = option(1.0, "factor on the whole cost", POSITIVE)
 
