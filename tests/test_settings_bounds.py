@@ -111,7 +111,7 @@ def outcomes() -> dict[tuple[str, str, str], str | None]:
 
 def test_every_key_takes_or_refuses_every_hostile_value_in_one_line_naming_it() -> None:
     bad = []
-    for (config, key, label), message in outcomes().items():
+    for (_config, key, label), message in outcomes().items():
         if message is None:
             continue
         named = key in message or key.rsplit(".", 1)[1] in message  # a pair of keys: "centers and depths"
@@ -121,8 +121,9 @@ def test_every_key_takes_or_refuses_every_hostile_value_in_one_line_naming_it() 
 
 
 def test_no_number_beyond_its_bound_is_accepted() -> None:
+    beyond = ("NaN", "+inf", "-inf", "1e308", "1e23", "a huge integer")
     accepted = [(key, label) for (_, key, label), message in outcomes().items()
-                if message is None and label in ("NaN", "+inf", "-inf", "1e308", "1e23", "a huge integer")]  # fmt: skip
+                if message is None and label in beyond]  # fmt: skip
     assert not accepted
 
 
