@@ -28,6 +28,7 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import plugin_options
+from cacto_cli.plugin_probe import MATH_ON_SYMBOL_HINT, ProbeError, evaluate, holds_nan_constant
 
 
 class PluginOptionError(ValueError):
@@ -376,6 +377,14 @@ def _vector(value: Any, size: int, label: str) -> np.ndarray:
     return array
 
 
+def _probe(function: Any, label: str, where: str, *args: Any) -> np.ndarray:
+    """A plugin function's value at the sample point; its raising is a one-line PluginContractError."""
+    try:
+        return evaluate(function, *args)
+    except ProbeError as exc:
+        raise PluginContractError(f"{label} raised at the sample point {where}: {exc}") from None
+
+
 def validate_system(system: Any) -> System:
     """Check a built system against the contract; raise PluginContractError naming the problem."""
     if not isinstance(system, System):
@@ -398,9 +407,10 @@ def validate_system(system: Any) -> System:
         raise PluginContractError("state_scale must be positive")
     x = 0.5 * (low + high)
     u = 0.5 * system.control_max
-    x_next = np.asarray(system.dynamics(x, u)).ravel()
+    x_next = _probe(system.dynamics, "dynamics", f"x={x.tolist()}", x, u)
     if not np.all(np.isfinite(x_next)):
-        raise PluginContractError(f"dynamics is not finite at the sample point x={x.tolist()}")
+        hint = f"; {MATH_ON_SYMBOL_HINT}" if holds_nan_constant(system.dynamics) else ""
+        raise PluginContractError(f"dynamics is not finite at the sample point x={x.tolist()}{hint}")
     validate_angle_states(system.angle_states, system.state_names)
     for region in system.regions.values():
         validate_region(region, system.state_names)
@@ -491,12 +501,16 @@ def validate_cost(cost: Any, system: System) -> Cost:
         raise PluginContractError(f"{exc}{of}") from None
     x = 0.5 * (system.sampling_low + system.sampling_high)
     u = 0.5 * system.control_max
-    for label, value in (("running cost", cost.running(x, u)), ("terminal cost", cost.terminal(x))):
-        if not np.all(np.isfinite(np.asarray(value))):
-            named = ", ".join(f"{n}={v:g}" for n, v in zip(system.state_names, x, strict=True))
-            raise PluginContractError(
-                f"{label} is not finite at the sample point of system {system.name!r} ({named})"
-            )
+    named = ", ".join(f"{n}={v:g}" for n, v in zip(system.state_names, x, strict=True))
+    where = f"of system {system.name!r} ({named})"
+    for label, function, args in (
+        ("running cost", cost.running, (x, u)),
+        ("terminal cost", cost.terminal, (x,)),
+    ):
+        value = _probe(function, label, where, *args)
+        if not np.all(np.isfinite(value)):
+            hint = f"; {MATH_ON_SYMBOL_HINT}" if holds_nan_constant(function) else ""
+            raise PluginContractError(f"{label} is not finite at the sample point {where}{hint}")
     if cost.terms:
         validate_cost_terms(cost, system, x, u)
     validate_geometry(cost.geometry)
