@@ -218,7 +218,7 @@ def convert(annotation: Any, value: Any, key: str, rule: Rule | None = None) -> 
     if isinstance(converted, NUMBER) and abs(converted) > MAX_MAGNITUDE:  # whatever the rule says
         raise OptionError(key, f"must be in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {_got(value)}")
     if rule is not None and not rule.check(converted):
-        raise OptionError(key, f"must be {rule.text}, got {_got(value)}")
+        raise OptionError(key, f"must be {rule.broken_by(converted)}, got {_got(value)}")
     return converted
 
 

@@ -36,11 +36,21 @@ class Rule:
     text: str
     check: Callable[[Any], bool]
     shown: str = ""
+    # A range's lower side alone, so that a value below it is told what it was told before ranges
+    # had upper bounds ("must be > 0"); ``text`` for every other failure.
+    lower: Callable[[Any], bool] | None = None
+    lower_text: str = ""
 
     @property
     def display(self) -> str:
         """The rule as the configuration table shows it."""
         return self.shown or self.text
+
+    def broken_by(self, value: Any) -> str:
+        """What ``value`` breaks: the lower side's text when it is below the range, else ``text``."""
+        if self.lower is not None and not self.lower(value):
+            return self.lower_text
+        return self.text
 
 
 def _number_text(value: float) -> str:
@@ -61,8 +71,9 @@ def in_range(low: float, high: float, *, open_low: bool = False) -> Rule:
         text = f"in {'(' if open_low else '['}{_number_text(low)}, {_number_text(high)}]"
         shown = text[3:]
     if open_low:
-        return Rule(text, lambda v: low < v <= high, shown)
-    return Rule(text, lambda v: low <= v <= high, shown)
+        return Rule(text, lambda v: low < v <= high, shown, lambda v: low < v, f"> {_number_text(low)}")
+    below = "> 0" if low == 1 and isinstance(low, int) else f">= {_number_text(low)}"
+    return Rule(text, lambda v: low <= v <= high, shown, lambda v: low <= v, below)
 
 
 # MAX_MAGNITUDE (cacto_cli.task): the largest number taken without a range of its own.
@@ -463,7 +474,7 @@ class FieldSpec:
                 source, key, f"must be one of {', '.join(self.choices)}, got {brief(value)}{hint}"
             )
         if self.rule is not None and not self.rule.check(value):
-            raise ConfigError(source, key, f"must be {self.rule.text}, got {brief(value)}")
+            raise ConfigError(source, key, f"must be {self.rule.broken_by(value)}, got {brief(value)}")
         return float(value) if self.kind == "float" else value
 
 

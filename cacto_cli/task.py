@@ -133,7 +133,8 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
             return None
         dt = _number(source, name, value)
         if not 0 < dt <= MAX_DT:
-            raise ConfigError(source, name, f"must be in (0, {MAX_DT:g}], got {brief(value)}")
+            rule = "> 0" if dt <= 0 else f"in (0, {MAX_DT:g}]"
+            raise ConfigError(source, name, f"must be {rule}, got {brief(value)}")
         return dt
     if key == "horizon":
         if value is None:
