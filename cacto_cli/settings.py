@@ -103,12 +103,12 @@ MAX_LIST = 10_000
 def positive_integers(high: int, longest: int) -> Rule:
     """A non-empty list of at most ``longest`` integers in 1..``high``."""
     return Rule(
-        f"a list of 1 to {longest} integers in 1..{high}",
+        f"a list of 1 to {longest} positive integers of at most {high}",
         lambda v: (
             0 < len(v) <= longest
             and all(isinstance(k, int) and not isinstance(k, bool) and 0 < k <= high for k in v)
         ),
-        f"1 to {longest} integers in 1 … {high}",
+        f"1 to {longest} positive integers ≤ {high}",
     )
 
 
