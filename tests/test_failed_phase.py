@@ -4,20 +4,27 @@ nothing left behind by a new run; with data already in the buffer the run goes o
 from __future__ import annotations
 
 import math
+import os
+import sys
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
+from fake_plugins import TO_FAULTS_SOURCE, write_distribution
 from tiny_runs import TINY_TOY
 from typer.testing import CliRunner
 
+from cacto_cli import plugins
 from cacto_cli.app import app
+from cacto_cli.commands.train import start_training
 from cacto_cli.learning.phase_checks import (
     NoSolutionStored,
     NoSolutionStoredInternal,
     check_phase_stored,
     status_counts,
 )
+from cacto_cli.learning.reporting import Reporter
 from cacto_cli.to.engine import SolveResult
 
 REPO = Path(__file__).resolve().parents[1]
@@ -72,3 +79,57 @@ def test_the_exit_code_says_whose_failure_it_was() -> None:
     assert status_counts([fallback]) == {
         "Diverged_Warm_Start, then Infeasible_Problem_Detected from the naive warm start": 1
     }
+
+
+class Lines(Reporter):
+    """A quiet reporter that keeps the lines it is given."""
+
+    def __init__(self) -> None:
+        super().__init__(quiet=True)
+        self.lines: list[str] = []
+
+    def line(self, text: str) -> None:
+        self.lines.append(text)
+
+
+@pytest.fixture
+def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[str], None]]:
+    """The fault-injecting test plugin (fake_plugins.TO_FAULTS_SOURCE) for the TO workers."""
+    root = write_distribution(
+        tmp_path / "faults",
+        TO_FAULTS_SOURCE,
+        dist="to_faults",
+        module="to_faults_plugin",
+        entry_name="faults",
+    )
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    plugins.clear_registry_cache()
+    yield lambda fault: monkeypatch.setenv("CACTO_TEST_TO_FAULT", fault)
+    plugins.clear_registry_cache()
+    sys.modules.pop("to_faults_plugin", None)
+
+
+def test_a_later_phase_that_stores_nothing_is_a_warning_and_the_run_finishes(
+    tmp_path: Path, faults: Callable[[str], None]
+) -> None:
+    faults("fail_warm")  # phase 2 is warm-started from the policy: every solve fails, no fallback
+    reporter = Lines()
+    run = tmp_path / "run"
+    outcome = start_training(
+        Path(TOY), run, seed=3, overrides=[*TINY_TOY, "to.fallback=none"], reporter=reporter
+    )
+    assert outcome.finished and outcome.to_failures == 6
+    warned = [line for line in reporter.lines if line.startswith("warning: TO phase 2:")]
+    assert warned == [
+        "warning: TO phase 2: no TO solution could be stored (Forced_Failure × 6); training goes on with "
+        f"the {outcome_buffer(run)} records already in the replay buffer"
+    ]
+
+
+def outcome_buffer(run: Path) -> int:
+    """The records the first phase stored (the buffer's size in the first iteration's row)."""
+    from cacto_cli.learning.metrics import MetricsLog
+
+    rows = [r for r in MetricsLog(run / "metrics.jsonl").read() if r.get("type") == "iteration"]
+    return int(rows[0]["buffer_size"])
