@@ -382,7 +382,8 @@ def _probe(function: Any, label: str, where: str, *args: Any) -> np.ndarray:
     try:
         return evaluate(function, *args)
     except ProbeError as exc:
-        raise PluginContractError(f"{label} raised at the sample point {where}: {exc}") from None
+        at = f"the sample point {where}" if where else "the sample point"
+        raise PluginContractError(f"{label} raised at {at}: {exc}") from None
 
 
 def validate_system(system: Any) -> System:
@@ -555,10 +556,10 @@ def validate_cost_terms(cost: Cost, system: System, x: np.ndarray, u: np.ndarray
     for term in cost.terms:
         if term.running is not None:
             _function_shape_check(term.running, f"term {term.name!r} (running)", [system.n, system.m], [1])
-            running += term.weight * float(term.running(x, u))
+            running += term.weight * float(_probe(term.running, f"term {term.name!r}", "", x, u)[0])
         if term.terminal is not None:
             _function_shape_check(term.terminal, f"term {term.name!r} (terminal)", [system.n], [1])
-            terminal += term.weight * float(term.terminal(x))
+            terminal += term.weight * float(_probe(term.terminal, f"term {term.name!r}", "", x)[0])
     for label, total, value in (
         ("running", running, float(cost.running(x, u))),
         ("terminal", terminal, float(cost.terminal(x))),
