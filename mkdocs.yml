@@ -76,8 +76,9 @@ nav:
   - Robots from URDF: robots.md
   - Writing a plugin: plugins.md
   - Running on a cluster: cluster.md
+  - Reliability: reliability.md
   # Pages of other features go here as they land: executors.md, run-directories.md, tracking.md,
-  # animate.md, simulate.md, reliability.md.
+  # animate.md, simulate.md.
   - Studies and the paper: studies.md
   - Results: results.md
   - Performance: performance.md
