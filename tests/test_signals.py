@@ -14,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 from tiny_runs import TINY_TOY
 
@@ -151,3 +152,20 @@ def test_sigterm_during_a_study(tmp_path: Path) -> None:
     code, lines = finish(process, signal.SIGTERM)
     assert code == 143, lines
     assert "continue with: cacto study" in lines[-1] and "Traceback" not in "\n".join(lines)
+
+
+def test_a_signal_while_the_run_directory_is_made_leaves_nothing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cacto_cli import run_dir
+    from cacto_cli.config import load_config
+    from cacto_cli.errors import Terminated
+
+    def terminated(*_args: object) -> None:
+        raise Terminated
+
+    loaded = load_config(TOY)
+    monkeypatch.setattr(run_dir, "dump_config", terminated)
+    with pytest.raises(Terminated):
+        run_dir.RunDir.create(tmp_path / "run", loaded.settings, loaded)
+    assert not (tmp_path / "run").exists()
