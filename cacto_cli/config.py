@@ -35,7 +35,7 @@ from cacto_cli.settings import (
     Settings,
     resolve_section,
 )
-from cacto_cli.task import TASK_KEYS, resolve_task, split_legacy_keys
+from cacto_cli.task import MAX_MAGNITUDE, TASK_KEYS, resolve_task, split_legacy_keys
 
 __all__ = [
     "PLUGIN_SECTIONS",
@@ -84,7 +84,8 @@ class _Loader(yaml.SafeLoader):
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``lr: 1e-3`` would
     silently be the string "1e-3". It refuses nesting deeper than ``MAX_DEPTH`` while composing
-    (before Python's recursion limit is reached); nothing else differs from ``yaml.safe_load``.
+    (before Python's recursion limit is reached) and a key given twice in one mapping (PyYAML keeps
+    the second silently); nothing else differs from ``yaml.safe_load``.
     """
 
     _depth = 0
@@ -98,6 +99,28 @@ class _Loader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        """A mapping; a key given twice is a YAML error naming both lines (PyYAML keeps the last).
+
+        Only the mapping's own keys count: what a ``<<`` merge brings may be overridden, as YAML says.
+        """
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[Any, int] = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.get(key)
+                except TypeError:  # an unhashable key: the constructor reports it
+                    continue
+                line = key_node.start_mark.line + 1
+                if first is not None:
+                    problem = f"duplicate key {brief(key)} (first on line {first}, again on line {line})"
+                    raise yaml.constructor.ConstructorError(None, None, problem, key_node.start_mark)
+                seen[key] = line
+        return super().construct_mapping(node, deep)
 
 
 _Loader.add_implicit_resolver(
@@ -240,6 +263,26 @@ def _is_number_list(default: Any) -> bool:
     )
 
 
+def _check_magnitudes(source: str, key: str, value: Any) -> None:
+    """Every number in an option declared as a mapping (nested lists and mappings included) is
+    finite and within ±MAX_MAGNITUDE, as a schema's options are; the plugin checks the rest."""
+    if isinstance(value, bool):
+        return
+    if isinstance(value, NUMBER):
+        if not math.isfinite(value) or abs(value) > MAX_MAGNITUDE:
+            raise ConfigError(
+                source,
+                key,
+                f"must be a number in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}], got {brief(value)}",
+            )
+    elif isinstance(value, list):
+        for i, item in enumerate(value):
+            _check_magnitudes(source, f"{key}[{i}]", item)
+    elif isinstance(value, dict):
+        for name, item in value.items():
+            _check_magnitudes(source, f"{key}.{name}", item)
+
+
 def _validate_plugin_section(
     source: str, section: str, raw: Mapping[str, Any], options: Mapping[str, Any] | type
 ) -> dict[str, Any]:
@@ -270,6 +313,7 @@ def _validate_plugin_section(
                     raise ConfigError(
                         source, f"{section}.{key}[{i}]", f"expected a finite number, got {brief(item)}"
                     )
+        _check_magnitudes(source, f"{section}.{key}", value)
         out[key] = float(value) if kind == NUMBER else value
     return out
 
