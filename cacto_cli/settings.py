@@ -171,6 +171,12 @@ class TrainingSettings:
         "found, `false`: the eager reference; see `cacto train`",
     )
     seed: int = setting(0, "seed of Python, NumPy, torch and the state sampler", SEED)
+    tracking: Literal["auto", "tensorboard", "mlflow", "none"] = setting(
+        "auto",
+        "experiment tracking of the metrics, the config and the evaluation figures: `tensorboard` "
+        "(events in the run's `tensorboard/`), `mlflow` (`mlruns/`, or `MLFLOW_TRACKING_URI`), `none`; "
+        "`auto`: tensorboard when it is installed (the `tracking` extra), else none; see docs/tracking.md",
+    )
 
 
 @dataclass(frozen=True)
@@ -274,6 +280,7 @@ RESUMABLE_KEYS = (
     ("to", "solver_cache_mb"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
+    ("training", "tracking"),
 )
 
 # Keys added after run directories were made with the code before them: left out of the

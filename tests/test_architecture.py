@@ -213,6 +213,7 @@ LAYERS = {
     # 2: engines: trajectory optimization, networks and their data
     "cacto_cli.to": 2,
     "cacto_cli.learning": 2,
+    "cacto_cli.tracking": 2,  # experiment tracking, which the metrics log feeds
     # 3: the run directory
     "cacto_cli.run_dir": 3,
     # 4: use cases: training, evaluation, export

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from cacto_cli.files import atomic_write_text
+from cacto_cli.tracking.sink import RunTracking
 
 
 class MetricsLog:
@@ -15,6 +16,8 @@ class MetricsLog:
 
     def __init__(self, path: Path) -> None:
         self.path = path
+        # Until the training loop has a metrics-sink hook, the tracker follows the rows written here.
+        self.tracking = RunTracking(path.parent)
 
     def append(self, record: dict[str, Any]) -> None:
         """Write one record as a line and flush it to disk."""
@@ -22,6 +25,7 @@ class MetricsLog:
             handle.write(json.dumps(record, sort_keys=False) + "\n")
             handle.flush()
             os.fsync(handle.fileno())
+        self.tracking.log_row(record)
 
     def truncate_after(self, updates: int, to_episodes: int) -> None:
         """Keep only records written up to the state of a checkpoint (for an exact resume)."""
@@ -36,6 +40,7 @@ class MetricsLog:
             if record.get("updates", 0) <= updates and record.get("to_episodes", 0) <= to_episodes:
                 kept.append(line)
         atomic_write_text(self.path, "".join(f"{line}\n" for line in kept))
+        self.tracking.resumed_at(kept_rows=[json.loads(line) for line in kept])
 
     def read(self) -> list[dict[str, Any]]:
         """All records."""
