@@ -134,6 +134,7 @@ def compose_system(name: str, dynamics: Dynamics, task: TaskSettings, source: st
         horizon=horizon,
         dynamics=step,
         end_effector=end_effector,
+        drawing=dynamics.drawing,
         sampling_low=low,
         sampling_high=high,
         state_scale=scale,

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -130,6 +130,20 @@ class Region:
 
 
 @dataclass(frozen=True)
+class Drawing:
+    """How animations draw a system from its state (optional: without it, its end effector).
+
+    ``points(x)``: named positions (2 or 3 coordinates each; the planar figures use the first two)
+    of the state x (n,); ``links``: pairs of names drawn as segments (bodies, robot links);
+    ``trace``: the point whose path is drawn (default: the last one).
+    """
+
+    points: Callable[[np.ndarray], Mapping[str, Sequence[float]]]
+    links: tuple[tuple[str, str], ...] = ()
+    trace: str = ""
+
+
+@dataclass(frozen=True)
 class System:
     """Discrete-time dynamics and everything the algorithm needs to know about the state space."""
 
@@ -147,6 +161,7 @@ class System:
     regions: Mapping[str, Region] = field(default_factory=dict)
     evaluation_states: np.ndarray | None = None
     angle_states: tuple[str, ...] = ()
+    drawing: Drawing | None = None
 
     @property
     def n(self) -> int:
@@ -189,6 +204,7 @@ class Dynamics:
     control_max: Any = None
     evaluation_states: Any = None
     regions: Mapping[str, Region] = field(default_factory=dict)
+    drawing: Drawing | None = None
 
     @property
     def n(self) -> int:
@@ -228,7 +244,32 @@ def validate_dynamics(dynamics: Any) -> Dynamics:
     validate_angle_states(tuple(dynamics.angle_states), dynamics.state_names)
     for region in dynamics.regions.values():
         validate_region(region, dynamics.state_names)
+    if dynamics.drawing is not None:
+        validate_drawing(dynamics.drawing, n)
     return dynamics
+
+
+def validate_drawing(drawing: Any, n: int) -> None:
+    """A drawing hook: named points of 2 or 3 finite coordinates at a state, links between them."""
+    if not isinstance(drawing, Drawing):
+        raise PluginContractError(
+            f"drawing must be a cacto_cli.contracts.Drawing, got {type(drawing).__name__}"
+        )
+    try:
+        points = drawing.points(np.zeros(n))
+    except Exception as exc:  # the plugin's own code: any failure is a contract failure
+        raise PluginContractError(f"drawing.points failed at x = 0: {exc}") from exc
+    if not isinstance(points, Mapping) or not points:
+        raise PluginContractError("drawing.points(x) must return a non-empty mapping of name to position")
+    for name, position in points.items():
+        coordinates = np.asarray(position, dtype=float).ravel()
+        if coordinates.size not in (2, 3) or not np.all(np.isfinite(coordinates)):
+            raise PluginContractError(f"drawing.points: {name!r} needs 2 or 3 finite coordinates")
+    for a, b in drawing.links:
+        if a not in points or b not in points:
+            raise PluginContractError(f"drawing.links: ({a!r}, {b!r}) names a point points(x) lacks")
+    if drawing.trace and drawing.trace not in points:
+        raise PluginContractError(f"drawing.trace: {drawing.trace!r} is not one of the points")
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ they are registered as unavailable and using one says what to install.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -17,7 +18,14 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from cacto_cli.contracts import Dynamics, PluginOptionError, PluginUnavailableError, Region, SystemPlugin
+from cacto_cli.contracts import (
+    Drawing,
+    Dynamics,
+    PluginOptionError,
+    PluginUnavailableError,
+    Region,
+    SystemPlugin,
+)
 from cacto_cli.errors import brief
 from cacto_plugins import urdf_dynamics as ud
 
@@ -94,6 +102,7 @@ def build_robot(
     position_names = [f"q_{j}" for j in joints]
     state_names = (*position_names, *(f"v_{j}" for j in joints))
     angles = tuple(f"q_{j}" for j in joints if description.joint(j).kind in ud.ANGLE_TYPES)
+    drawing = chain_drawing(path, description, joints, frame)
     box = np.r_[np.full(n, DEFAULT_POSITION_RANGE), np.full(n, DEFAULT_VELOCITY_RANGE)]
     return Dynamics(
         state_names=state_names,
@@ -107,7 +116,27 @@ def build_robot(
         control_max=torque_max,
         evaluation_states=_evaluation_states(options, n),
         regions=regions(position_names),
+        drawing=drawing,
     )
+
+
+def chain_drawing(path: Any, description: ud.UrdfDescription, joints: list[str], frame: str) -> Drawing:
+    """The robot as links between its frames: the first joint's parent, each joint's child link and
+    the end-effector frame, placed by forward kinematics (3-D world positions)."""
+    names = [description.joint(joints[0]).parent, *(description.joint(j).child for j in joints)]
+    if frame not in names:
+        names.append(frame)
+    n = len(joints)
+    q = ca.SX.sym("q", n)
+    stacked = ca.horzcat(*(ud.frame_position(path, tuple(joints), name)(q) for name in names))
+    positions = ca.Function("frame_positions", [q], [stacked])
+
+    def points(x: np.ndarray) -> dict[str, tuple[float, ...]]:
+        matrix = np.asarray(positions(np.asarray(x, dtype=float)[:n]), dtype=float)
+        return {name: tuple(float(c) for c in matrix[:, k]) for k, name in enumerate(names)}
+
+    links = tuple(itertools.pairwise(names))
+    return Drawing(points=points, links=links, trace=names[-1])
 
 
 def _evaluation_states(options: Mapping[str, Any], n: int) -> np.ndarray | None:

@@ -16,7 +16,14 @@ import casadi as ca
 import numpy as np
 
 from cacto_cli import hookimpl
-from cacto_cli.contracts import Dynamics, PluginContractError, PluginOptionError, Region, SystemPlugin
+from cacto_cli.contracts import (
+    Drawing,
+    Dynamics,
+    PluginContractError,
+    PluginOptionError,
+    Region,
+    SystemPlugin,
+)
 from cacto_cli.plugin_options import option
 from cacto_cli.settings import POSITIVE
 from cacto_plugins.robots import ROBOT_SYSTEMS
@@ -43,6 +50,49 @@ def _planar_evaluation_states(n: int) -> np.ndarray:
     states = np.zeros((len(PLANAR_EVALUATION_POSITIONS), n))
     states[:, :2] = PLANAR_EVALUATION_POSITIONS
     return states
+
+
+# The car as drawn: a body of this length and width around its (x, y), pointing along theta.
+CAR_LENGTH, CAR_WIDTH = 1.6, 0.8
+
+
+def _point_mass_points(x: np.ndarray) -> dict[str, tuple[float, float]]:
+    return {"mass": (float(x[0]), float(x[1]))}
+
+
+POINT_MASS_DRAWING = Drawing(points=_point_mass_points, trace="mass")
+
+
+def _car_points(x: np.ndarray) -> dict[str, tuple[float, float]]:
+    """The body's corners and its nose, from the position and the heading."""
+    px, py, theta = float(x[0]), float(x[1]), float(x[2])
+    forward = np.array([math.cos(theta), math.sin(theta)])
+    left = np.array([-forward[1], forward[0]])
+    half_l, half_w = CAR_LENGTH / 2, CAR_WIDTH / 2
+    centre = np.array([px, py])
+    corners = {
+        "rear_left": centre - half_l * forward + half_w * left,
+        "front_left": centre + 0.6 * half_l * forward + half_w * left,
+        "nose": centre + half_l * forward,
+        "front_right": centre + 0.6 * half_l * forward - half_w * left,
+        "rear_right": centre - half_l * forward - half_w * left,
+    }
+    points = {name: (float(p[0]), float(p[1])) for name, p in corners.items()}
+    points["centre"] = (px, py)
+    return points
+
+
+CAR_DRAWING = Drawing(
+    points=_car_points,
+    links=(
+        ("rear_left", "front_left"),
+        ("front_left", "nose"),
+        ("nose", "front_right"),
+        ("front_right", "rear_right"),
+        ("rear_right", "rear_left"),
+    ),
+    trace="centre",
+)
 
 
 def _step(x: ca.SX, u: ca.SX, dt: ca.SX, x_next: ca.SX) -> ca.Function:
@@ -83,6 +133,7 @@ def build_single_integrator(options: Mapping[str, Any]) -> Dynamics:
         end_effector=end_effector,
         regions=_planar_regions(),
         evaluation_states=_planar_evaluation_states(2),
+        drawing=POINT_MASS_DRAWING,
     )
 
 
@@ -145,6 +196,7 @@ def build_double_integrator(options: DoubleIntegratorOptions) -> Dynamics:
         end_effector=end_effector,
         regions=_planar_regions(),
         evaluation_states=_planar_evaluation_states(4),
+        drawing=POINT_MASS_DRAWING,
     )
 
 
@@ -169,6 +221,7 @@ def build_dubins(options: Mapping[str, Any]) -> Dynamics:
         regions=_planar_regions({"theta": (-math.pi, math.pi)}),
         evaluation_states=_planar_evaluation_states(5),
         angle_states=("theta",),
+        drawing=CAR_DRAWING,
     )
 
 

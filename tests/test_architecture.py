@@ -222,6 +222,8 @@ LAYERS = {
     "cacto_cli.evaluation": 4,
     "cacto_cli.export": 4,
     "cacto_cli.study": 4,
+    "cacto_cli.visuals": 4,  # drawing, animations, time plots
+    "cacto_cli.simulation": 4,  # closed-loop simulation
     # 5: the command line
     "cacto_cli.commands": 5,
     "cacto_cli.app": 5,

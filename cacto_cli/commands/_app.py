@@ -83,9 +83,18 @@ err_console = plain_console(stderr=True, soft_wrap=True)
 # The option of each library argument that a command passes on as it is.
 OPTION_OF = {
     "checkpoint": "--checkpoint",
+    "count": "--count",
     "fix": "--fix",
     "format": "--format",
+    "fps": "--fps",
+    "frames": "--frames",
     "mesh": "--mesh",
+    "mode": "--mode",
+    "mpc_horizon": "--horizon",
+    "mpc_max_iter": "--max-iter",
+    "noise": "--noise",
+    "onnx": "--onnx",
+    "steps": "--steps",
     "only": "--only",
     "out_dir": "--out",
     "plot": "--plot",
