@@ -180,5 +180,39 @@ def test_the_ur5_html_is_self_contained_and_holds_its_links(tmp_path: Path) -> N
     for k in (0, 29):
         assert tool[k][12:15] == pytest.approx(drawn.positions["tool0"][k].tolist(), abs=1e-9)
     assert tool[0][12:15] != pytest.approx(tool[29][12:15])
-    names = {c["path"] for c in data["commands"]}
+    names = {c["path"] for c in data["commands"] if c["type"] == "set_object"}
     assert "/cacto/policy_0/link6_wrist_3_link_tool0" in names and len(names) == 7 + 8
+
+
+def test_the_ur5_html_loads_in_a_headless_browser(tmp_path: Path) -> None:
+    """Where Chromium is installed: the page runs offline, builds its WebGL canvas and plays."""
+    import shutil
+    import subprocess
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no headless Chromium here (apt-get install chromium)")
+    pytest.importorskip("meshcat")
+    from cacto_cli.visuals.html3d import write_html
+
+    try:
+        system = load_config(PLUGINS / "ur5.yaml").system
+    except Exception as exc:
+        pytest.skip(f"UR5 unavailable: {exc}")
+    states = np.zeros((20, system.n))
+    states[:, 0] = np.linspace(0.0, 1.0, 20)
+    path = write_html(tmp_path / "ur5.html", {"policy 0": track(system, states)}, system.dt, "ur5")
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+             "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
+    dom = subprocess.run(
+        [browser, *flags, "--virtual-time-budget=2000", "--dump-dom", path.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    ).stdout
+    body = dom.split("<body", 1)[1].split(">", 1)[0]
+    assert 'data-cacto-ready="1"' in body  # the script ran to its end: meshcat built the scene
+    assert "<canvas" in dom
+    step = int(body.split('data-cacto-step="', 1)[1].split('"', 1)[0])
+    assert step > 0  # the player advanced

@@ -109,6 +109,12 @@ def page(trajectories: Mapping[str, PointTrack], dt: float, title: str) -> str:
         commands += objects
         frames.update(moves)
     steps = max(tr.steps for tr in trajectories.values())
+    # The camera a little above and beside the scene, at a distance of twice its size (meshcat's
+    # camera frame is y-up: three.js's convention).
+    centre = (np.min(lows, axis=0) + np.max(highs, axis=0)) / 2
+    eye = [float(centre[0] + 1.6 * size), float(centre[2] + 1.0 * size), float(-centre[1] + 1.6 * size)]
+    camera = {"type": "set_property", "path": "/Cameras/default/rotated/<object>", "property": "position"}
+    commands.append({**camera, "value": eye})
     data = {
         "title": title,
         "dt": dt,
