@@ -10,13 +10,24 @@ import signal
 import sys
 from typing import Any
 
-from cacto_cli.commands import animate, config, evaluate, export, grid_eval, solve, study, systems, train
+from cacto_cli.commands import (
+    animate,
+    config,
+    evaluate,
+    export,
+    grid_eval,
+    simulate,
+    solve,
+    study,
+    systems,
+    train,
+)
 from cacto_cli.commands._app import app, err_console, report_error, run_command
 from cacto_cli.errors import CactoError, Terminated
 
 __all__ = ["COMMAND_MODULES", "app", "main", "report_error", "run_command"]
 
-COMMAND_MODULES = (animate, config, evaluate, export, grid_eval, solve, study, systems, train)
+COMMAND_MODULES = (animate, config, evaluate, export, grid_eval, simulate, solve, study, systems, train)
 
 
 def _raise_terminated(_signum: int, _frame: Any) -> None:
