@@ -14,6 +14,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from types import TracebackType
 from typing import Any
 
 import numpy as np
@@ -117,7 +118,7 @@ def _finite(value: float) -> float | None:
 def policy_rollout(
     problem: OptimalControlProblem, policy: Policy, x: np.ndarray, t0_step: int, steps: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The noiseless rollout of the policy from x at step t0_step: states (steps+1, n), controls (steps, m)."""
+    """The noiseless policy rollout from x at step t0_step: states (steps+1, n), controls (steps, m)."""
     dt = problem.system.dt
     states = np.empty((steps + 1, problem.n))
     controls = np.empty((steps, problem.m))
@@ -166,9 +167,11 @@ class ClosedLoop:
             self.pool.__enter__()
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
         if self.pool is not None:
-            self.pool.__exit__(*exc)
+            self.pool.__exit__(exc_type, exc, tb)
 
     def _solve(self, x: np.ndarray, k: int, horizon: int) -> tuple[np.ndarray | None, float]:
         """TO from x at step k over ``horizon`` steps from the policy's rollout: its controls or None."""
@@ -235,7 +238,7 @@ class ClosedLoop:
 def simulate_all(
     loaded: LoadedConfig,
     policy: Policy,
-    initial_states: Sequence[np.ndarray],
+    initial_states: Sequence[np.ndarray] | np.ndarray,
     options: SimulationOptions,
 ) -> list[Simulation]:
     """A closed-loop simulation from each initial state (one executor for all)."""
