@@ -160,3 +160,21 @@ def test_mlflow_logs_the_metrics_config_and_resumes_without_duplicates(
         "single_integrator_1d"
     )
     assert [a.path for a in client.list_artifacts(stored["run_id"])] == ["config.yaml"]
+
+
+def test_evaluate_sends_its_figures_to_the_tracker(tmp_path: Path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    planar = Path(__file__).resolve().parents[1] / "plugins" / "quickstart.yaml"
+    run = tmp_path / "run"
+    options = [*TINY_TOY, "task.horizon=10", "training.updates_per_iteration=[10]", "training.max_updates=10"]
+    start_training(planar, run, seed=0, overrides=options, reporter=QUIET)
+    args = ["evaluate", str(run), "--x0", "10,0,0,0", "--workers", "1", "--out", str(tmp_path / "eval")]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    accumulator = EventAccumulator(str(run / "tensorboard"), size_guidance={"images": 0})
+    accumulator.Reload()
+    images = accumulator.Tags()["images"]
+    assert {"evaluation/trajectories", "evaluation/x0_0"} <= set(images)
+    (event,) = accumulator.Images("evaluation/trajectories")
+    assert event.step == 10 and event.width > 100 and event.height > 100

@@ -216,3 +216,26 @@ def test_the_ur5_html_loads_in_a_headless_browser(tmp_path: Path) -> None:
     assert "<canvas" in dom
     step = int(body.split('data-cacto-step="', 1)[1].split('"', 1)[0])
     assert step > 0  # the player advanced
+
+
+def test_evaluate_writes_a_time_plot_per_initial_state(runs: dict[str, Path], tmp_path: Path) -> None:
+    from cacto_cli.evaluation.warm_starts import PolicyWarmStart
+    from cacto_cli.problem import OptimalControlProblem
+    from cacto_cli.run_dir import RunDir
+    from cacto_cli.visuals.time_plots import cost_to_go
+
+    starts = ["--x0", "10,0,0,0", "--x0", "-10,10,0,0"]
+    printed = _invoke(["evaluate", str(runs["di"]), *starts, "--workers", "1", "--out", str(tmp_path)])
+    for i in range(2):
+        image = iio.imread(Path(printed["files"][f"time_png_{i}"]))
+        assert Path(printed["files"][f"time_png_{i}"]) == tmp_path / "time" / f"x0_{i}.png"
+        assert image.shape[0] > 300 and image.shape[1] > 600
+    # The V panel's realized cost-to-go starts at the rollout's total cost.
+    run = RunDir.open(runs["di"])
+    problem = OptimalControlProblem(run.loaded.system, run.loaded.cost)
+    warm = PolicyWarmStart(run.load_policy(run.select()).actor, problem, 0, run.loaded.system.horizon)
+    states, controls = warm(np.array([[10.0, 0.0, 0.0, 0.0]]))
+    ctg = cost_to_go(problem, states[0], controls[0])
+    assert ctg[0] == pytest.approx(printed["states"][0]["rollout_cost"], rel=1e-9)
+    assert ctg[-1] == pytest.approx(float(problem.terminal_costs(states[0][-1:])[0]))
+    assert np.all(np.diff(ctg) <= 1e-12)  # running costs are non-negative here

@@ -260,6 +260,11 @@ def evaluate_run(
     outcome.files["trajectories_png"] = plot_rollouts(
         loaded, items, out / "trajectories.png", title, naive_states
     )
+    from cacto_cli.visuals.time_plots import evaluation_time_plots
+
+    assert warm.controls is not None
+    outcome.files.update(evaluation_time_plots(system, problem, chosen.critic, rollout_states, warm.controls,
+                                               policy, naive, out, chosen.name))  # fmt: skip
     outcome.files["csv"] = out / "evaluate.csv"
     with atomic_text_file(outcome.files["csv"]) as handle:
         writer = csv.writer(handle)
@@ -278,4 +283,7 @@ def evaluate_run(
             )
     outcome.files["json"] = out / "evaluate.json"
     atomic_write_text(outcome.files["json"], json.dumps(outcome.record(), indent=2))
+    from cacto_cli.tracking import log_figures
+
+    log_figures(run.path, list(outcome.files.values()), chosen.updates)  # the run's tracker, if any
     return outcome
