@@ -13,6 +13,7 @@ from typing import Any
 from cacto_cli.commands import (
     animate,
     config,
+    configs,
     evaluate,
     export,
     grid_eval,
@@ -27,7 +28,7 @@ from cacto_cli.errors import CactoError, Terminated
 
 __all__ = ["COMMAND_MODULES", "app", "main", "report_error", "run_command"]
 
-COMMAND_MODULES = (animate, config, evaluate, export, grid_eval, simulate, solve, study, systems, train)
+COMMAND_MODULES = (animate, config, configs, evaluate, export, grid_eval, simulate, solve, study, systems, train)
 
 
 def _raise_terminated(_signum: int, _frame: Any) -> None:
