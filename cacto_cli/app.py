@@ -28,7 +28,19 @@ from cacto_cli.errors import CactoError, Terminated
 
 __all__ = ["COMMAND_MODULES", "app", "main", "report_error", "run_command"]
 
-COMMAND_MODULES = (animate, config, configs, evaluate, export, grid_eval, simulate, solve, study, systems, train)
+COMMAND_MODULES = (
+    animate,
+    config,
+    configs,
+    evaluate,
+    export,
+    grid_eval,
+    simulate,
+    solve,
+    study,
+    systems,
+    train,
+)
 
 
 def _raise_terminated(_signum: int, _frame: Any) -> None:
