@@ -96,7 +96,7 @@ def simulate_tables(outcome: SimulateOutcome) -> list[Table]:
 @app.command("simulate")
 def simulate_command(
     run_dir: Path | None = typer.Argument(None, help="Run directory (from cacto train); or --onnx."),
-    onnx: Path | None = typer.Option(None, "--onnx", help="An exported actor (cacto export --format onnx)."),
+    onnx: Path | None = typer.Option(None, "--onnx", help="An actor exported by cacto export as ONNX."),
     config: Path | None = typer.Option(
         None, "--config", help="With --onnx: the configuration it was trained with."
     ),
