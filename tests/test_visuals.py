@@ -239,3 +239,16 @@ def test_evaluate_writes_a_time_plot_per_initial_state(runs: dict[str, Path], tm
     assert ctg[0] == pytest.approx(printed["states"][0]["rollout_cost"], rel=1e-9)
     assert ctg[-1] == pytest.approx(float(problem.terminal_costs(states[0][-1:])[0]))
     assert np.all(np.diff(ctg) <= 1e-12)  # running costs are non-negative here
+
+
+def test_grid_eval_time_plots_one_per_cell(runs: dict[str, Path], tmp_path: Path) -> None:
+    args = ["grid-eval", str(runs["di"]), "--region", "hard", "--mesh", "7.5", "--warm-start", "both",
+            "--workers", "1", "--time-plots", "--out", str(tmp_path)]  # fmt: skip
+    printed = _invoke(args)
+    drawn = sorted((tmp_path / "time").glob("point_*.png"))
+    assert len(drawn) == 6  # x: 0, 7.5, 15; y: -5, 2.5
+    assert all(
+        Path(printed["files"][f"time_png_{i}"]) == tmp_path / "time" / f"point_{i}.png" for i in range(6)
+    )
+    result = CliRunner().invoke(app, ["grid-eval", str(PLUGINS / "quickstart.yaml"), "--time-plots"])
+    assert result.exit_code == 2 and "--time-plots" in result.output and "Traceback" not in result.output

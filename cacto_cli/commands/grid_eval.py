@@ -116,6 +116,7 @@ def grid_eval_targets(
     out_dir: Path | None = None,
     progress: str = "auto",
     every_episodes: int | None = None,
+    time_plots: bool = False,
 ) -> GridEvalOutcome:
     """What ``grid-eval`` does with its paths and options: one of the four typed outcomes."""
     # torch (networks, rollouts) loads only here, not when the CLI or a spawned TO worker starts.
@@ -136,6 +137,8 @@ def grid_eval_targets(
                 f"--every-episodes must be a positive number of TO episodes, got {every_episodes}"
             )
     curve_checkpoints = _curve_checkpoints(every_episodes)
+    if time_plots and (compare or all_checkpoints or warm_start == "naive"):
+        raise UserInputError("--time-plots draws one checkpoint's policy on a run directory: drop it here")
     if compare:
         if checkpoint is not None:
             raise UserInputError("--compare uses every checkpoint of each run; drop --checkpoint")
@@ -156,6 +159,8 @@ def grid_eval_targets(
         raise UserInputError(f"{len(targets)} paths given: several run directories need --compare")
     path = targets[0]
     if not RunDir.is_run_dir(path):
+        if time_plots:
+            raise UserInputError(f"--time-plots needs a run directory; {path} is a configuration file")
         if checkpoint is not None or all_checkpoints:
             option = "--checkpoint" if checkpoint is not None else "--all-checkpoints"
             raise UserInputError(f"{option} needs a run directory; {path} is a configuration file")
@@ -173,7 +178,14 @@ def grid_eval_targets(
         updates = None if curve_checkpoints is None else curve_checkpoints(run)
         return learning_curve_run(run, grid, workers, out_dir, progress, updates)
     return grid_eval_run(
-        run, grid, warm_start or "policy", checkpoint or "latest", workers, out_dir, progress
+        run,
+        grid,
+        warm_start or "policy",
+        checkpoint or "latest",
+        workers,
+        out_dir,
+        progress,
+        time_plots=time_plots,
     )
 
 
@@ -322,6 +334,9 @@ def grid_eval_command(
         help="With --all-checkpoints or --compare: only the iteration-end checkpoint at each multiple of "
         "N TO episodes, and the last one (curves cost a grid per checkpoint).",
     ),
+    time_plots: bool = typer.Option(
+        False, "--time-plots", help="On a run directory: a time plot per grid point (time/point_<i>.png)."
+    ),
     verbose: bool = typer.Option(
         False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
     ),
@@ -351,6 +366,7 @@ def grid_eval_command(
         out,
         "auto",
         every_episodes,
+        time_plots,
     )
     if as_json:
         typer.echo(json.dumps(outcome.record(), indent=2))

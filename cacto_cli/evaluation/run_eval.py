@@ -174,12 +174,14 @@ def grid_eval_run(
     out_dir: str | Path | None = None,
     progress: str = "auto",
     shared: LazyPool | None = None,
+    time_plots: bool = False,
 ) -> RunGridOutcome:
     """Evaluate one checkpoint of a run on a grid; writes under ``RUN_DIR/eval/<checkpoint>/<region>/``.
 
     ``policy`` solves from the actor's rollouts, ``naive`` from x_init with zero controls (cached per
     run), ``both`` does both and counts per point where the policy found a lower cost. ``shared``: an
-    open pool of this run's problem to solve on (left open).
+    open pool of this run's problem to solve on (left open); ``time_plots``: a time plot per grid
+    point (``time/point_<i>.png``).
     """
     from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
 
@@ -232,6 +234,12 @@ def grid_eval_run(
             ]
             title = f"{loaded.system.name} / {grid.region}: policy rollouts and TO from them ({chosen.name})"
             outcome.files["trajectories_png"] = plot_rollouts(loaded, items, out / "trajectories.png", title)
+        if time_plots:
+            from cacto_cli.visuals.time_plots import grid_time_plots
+
+            problem = OptimalControlProblem(loaded.system, loaded.cost)
+            outcome.files.update(grid_time_plots(loaded.system, problem, chosen.critic, chosen.actor,
+                                                 policy.result, naive, out, chosen.name))  # fmt: skip
     if naive is not None and policy is not None:
         outcome.files["comparison_csv"] = write_comparison_csv(out / "comparison.csv", naive, policy)
         outcomes = point_outcomes(naive, policy.result)

@@ -11,8 +11,9 @@ import numpy as np
 import torch
 
 from cacto_cli.contracts import System
+from cacto_cli.evaluation.results import GridResult
 from cacto_cli.files import ensure_dir
-from cacto_cli.learning.networks import Critic
+from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.to.engine import SolveResult
 
@@ -115,5 +116,38 @@ def evaluation_time_plots(
         files[f"time_png_{i}"] = plot_time_series(
             system, problem, trajectories, folder / f"x0_{i}.png", f"{system.name} from ({start}), {name}",
             critic,
+        )  # fmt: skip
+    return files
+
+
+def grid_time_plots(
+    system: System,
+    problem: OptimalControlProblem,
+    critic: Critic | None,
+    actor: Actor,
+    policy: GridResult,
+    naive: GridResult | None,
+    out_dir: Path,
+    name: str,
+) -> dict[str, Path]:
+    """``time/point_<i>.png`` for every cell of a grid evaluation (``grid-eval --time-plots``): the
+    policy's rollout (rolled out again, in one batch), TO from it and, when solved here, from naive."""
+    from cacto_cli.evaluation.warm_starts import PolicyWarmStart
+
+    t0_step = system.horizon - policy.horizon
+    warm = PolicyWarmStart(actor, problem, t0_step, policy.horizon)
+    states, controls = warm(policy.initial_states)
+    folder = ensure_dir(out_dir / "time")
+    files = {}
+    for i in range(policy.points):
+        trajectories = {"policy rollout": (states[i], controls[i])}
+        if policy.solutions is not None and policy.successes[i]:
+            trajectories["TO from the policy"] = policy.solutions[i]
+        if naive is not None and naive.solutions is not None and naive.successes[i]:
+            trajectories["TO from the naive guess"] = naive.solutions[i]
+        start = ", ".join(f"{v:g}" for v in policy.initial_states[i])
+        files[f"time_png_{i}"] = plot_time_series(
+            system, problem, trajectories, folder / f"point_{i}.png",
+            f"{system.name} / {policy.region} point {i} ({start}), {name}", critic, t0_step,
         )  # fmt: skip
     return files
