@@ -178,3 +178,35 @@ def test_evaluate_sends_its_figures_to_the_tracker(tmp_path: Path) -> None:
     assert {"evaluation/trajectories", "evaluation/x0_0"} <= set(images)
     (event,) = accumulator.Images("evaluation/trajectories")
     assert event.step == 10 and event.width > 100 and event.height > 100
+
+
+def test_mlflow_runs_of_a_study_share_its_store_and_experiment(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    pytest.importorskip("mlflow")
+    from mlflow.tracking import MlflowClient
+
+    from cacto_cli.tracking.sink import RunTracking
+
+    monkeypatch.delenv("MLFLOW_TRACKING_URI", raising=False)
+    study = tmp_path / "my_study"
+    study.mkdir()
+    (study / "study.json").write_text("{}")
+    for variant, seed in (("ks-0", 0), ("ks-1000", 1)):
+        run = study / variant / f"s{seed}"
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text("training:\n  tracking: mlflow\n  e_update: 4\n")
+        tracking = RunTracking(run)
+        tracking.log_row({"type": "iteration", "updates": 10, "to_episodes": 4, "actor_loss": 0.5 + seed})
+    client = MlflowClient(tracking_uri=f"sqlite:///{study / 'mlruns' / 'mlflow.db'}")
+    experiment = client.get_experiment_by_name("my_study")
+    assert experiment is not None
+    found = client.search_runs([experiment.experiment_id])
+    assert sorted(r.info.run_name for r in found) == ["ks-0/s0", "ks-1000/s1"]
+    by_name = {r.info.run_name: r for r in found}
+    assert (
+        by_name["ks-1000/s1"].data.tags["variant"] == "ks-1000"
+        and by_name["ks-1000/s1"].data.tags["seed"] == "1"
+    )
+    assert by_name["ks-1000/s1"].data.metrics["actor_loss"] == 1.5
+    assert not (study / "ks-0" / "s0" / "mlruns").exists()  # the study's store, not one per run
