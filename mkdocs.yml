@@ -76,10 +76,11 @@ nav:
   - Robots from URDF: robots.md
   - Writing a plugin: plugins.md
   - Running on a cluster: cluster.md
+  - Reliability: reliability.md
   - Experiment tracking: tracking.md
   - Animated rollouts: animate.md
   - Closed-loop simulation: simulate.md
-  # Pages of other features go here as they land: executors.md, run-directories.md, reliability.md.
+  # Pages of other features go here as they land: executors.md, run-directories.md.
   - Studies and the paper: studies.md
   - Results: results.md
   - Performance: performance.md
