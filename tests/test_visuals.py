@@ -75,6 +75,13 @@ def test_animate_writes_a_gif_whose_frames_move(
     assert frames.shape[-1] == 3
     assert np.abs(frames[0].astype(int) - frames[-1].astype(int)).sum() > 0  # the system moved
     assert len(printed["rollout_costs"]) == len(x0)
+    from cacto_cli.visuals.animation import mp4_available
+
+    if mp4_available():  # imageio-ffmpeg (the visuals extra): the same frames as an H.264 MP4
+        video = iio.imread(Path(printed["files"]["mp4"]), index=None, plugin="FFMPEG")
+        assert video.shape[0] == steps
+    else:
+        assert "mp4" not in printed["files"] and any("MP4" in note for note in printed["notes"])
     assert json.loads((tmp_path / "animate.json").read_text())["frames"] == steps
 
 
