@@ -32,8 +32,13 @@ import numpy as np
 from cacto_cli.errors import UserInputError, WarmStartError
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
 from cacto_cli.settings import TOSettings, to_settings
+from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 
+# The status of a solve stopped at ``to.max_seconds`` (the pools' TIMEOUT_STATUS has the same value).
+TIMEOUT_STATUS = "timeout"
+# IPOPT's own stop at its ``max_wall_time`` (set to ``to.max_seconds``), reported as TIMEOUT_STATUS.
+IPOPT_TIMEOUT = "Maximum_WallTime_Exceeded"
 # IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
 IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 FATROP_STATUS = {0: "Solve_Succeeded", 2: "Solved_To_Acceptable_Level"}
@@ -85,7 +90,14 @@ class TrajectoryOptimizer:
     """Solves the OCP from any initial state for any horizon, with one cached solver per horizon.
 
     ``to_options``: the ``to:`` settings, or a partial mapping of them (checked like a config).
+
+    Every solve stops at ``to.max_seconds`` with status ``timeout``: IPOPT by its own wall-time
+    limit, fatrop (which has none) by solving in a forked child that is killed at the limit. A TO
+    pool worker, which its parent already ends at the limit, solves fatrop in its own process;
+    ``fork_guard`` (None: decided so) overrides that choice.
     """
+
+    fork_guard: bool | None = None
 
     def __init__(
         self, problem: OptimalControlProblem, to_options: TOSettings | Mapping[str, Any] | None = None
@@ -142,6 +154,7 @@ class TrajectoryOptimizer:
                 "acceptable_tol": opts.acceptable_tol,
                 "max_iter": opts.max_iter,
                 "linear_solver": "mumps",
+                "max_wall_time": opts.max_seconds,
             }
             if warm_multipliers:
                 settings["ipopt"]["warm_start_init_point"] = "yes"
@@ -239,19 +252,45 @@ class TrajectoryOptimizer:
             before = resident_bytes()
             solver = self._build(*key)
         lam = lam_g0 if lam_g0 is not None and self.options.solver == "ipopt" else solver.zeros_g
+        zeros_g = solver.zeros_g
+
+        def call() -> Any:
+            # Positional inputs (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0): no dict per call.
+            return solver.function(w0, x_init, solver.lbx, solver.ubx, zeros_g, zeros_g, solver.zeros_x, lam)
+
         start = time.perf_counter()
         try:
-            # Positional inputs (x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0): no dict per call.
-            zeros_g = solver.zeros_g
-            out = solver.function(w0, x_init, solver.lbx, solver.ubx, zeros_g, zeros_g, solver.zeros_x, lam)
+            outputs: tuple[Any, Any, Mapping[str, Any]] | None
+            if self._forks():
+                bounded = call_bounded(call, solver.function.stats, (0, 4), self.options.max_seconds)
+                outputs = None if bounded is None else (bounded[0][0], bounded[0][1], bounded[1])
+            else:
+                out = call()
+                outputs = out[0], out[4], solver.function.stats()
         except RuntimeError as exc:  # an evaluation error inside CasADi; a failed solve, not a crash
             result = self._failure(x_init, horizon, w0, time.perf_counter() - start, str(exc))
         else:
             wall = time.perf_counter() - start
-            result = self._result(x_init, horizon, out, solver.function.stats(), wall)
+            if outputs is None:
+                result = self._timeout(x_init, horizon, w0, wall)
+            else:
+                w_out, lam_g, stats = outputs
+                result = self._result(x_init, horizon, w_out, lam_g, stats, wall)
         if built:
             result.build_time = solver.build_time
             self._charge(key, solver, before)
+        return result
+
+    def _forks(self) -> bool:
+        """Whether a solve runs in a forked child to hold ``to.max_seconds`` (fatrop only)."""
+        if self.options.solver != "fatrop" or not fork_available():
+            return False
+        return not in_bounded_worker() if self.fork_guard is None else self.fork_guard
+
+    def _timeout(self, x_init: np.ndarray, horizon: int, w0: np.ndarray, wall: float) -> SolveResult:
+        limit = self.options.max_seconds
+        result = self._failure(x_init, horizon, w0, wall, f"the solve ran past to.max_seconds = {limit:g} s")
+        result.status = TIMEOUT_STATUS
         return result
 
     def _split(self, w: np.ndarray, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -263,6 +302,8 @@ class TrajectoryOptimizer:
     def _status(self, stats: Mapping[str, Any]) -> tuple[str, bool]:
         raw = stats.get("return_status", "unknown")
         if self.options.solver == "ipopt":
+            if raw == IPOPT_TIMEOUT:
+                return TIMEOUT_STATUS, False
             return str(raw), str(raw) in IPOPT_SUCCESS
         # fatrop's return flag: 0 converged, 1 iteration limit or failed line search, 2 stopped after
         # acceptable_iter iterations below tol_acceptable (IPOPT's Solved_To_Acceptable_Level).
@@ -277,12 +318,18 @@ class TrajectoryOptimizer:
         return int(stats.get("iter_count", 0)) >= self.options.max_iter
 
     def _result(
-        self, x_init: np.ndarray, horizon: int, out: tuple, stats: Mapping[str, Any], wall: float
+        self,
+        x_init: np.ndarray,
+        horizon: int,
+        w_out: Any,
+        lam_g: Any,
+        stats: Mapping[str, Any],
+        wall: float,
     ) -> SolveResult:
         n = self.problem.n
-        w = np.asarray(out[0]).reshape(-1)
+        w = np.asarray(w_out).reshape(-1)
         states, controls = self._split(w, horizon)
-        multipliers = np.asarray(out[4]).reshape(horizon + 1, n)
+        multipliers = np.asarray(lam_g).reshape(horizon + 1, n)
         status, ok = self._status(stats)
         iterations = int(stats.get("iter_count", -1))
         message = ""
@@ -293,6 +340,8 @@ class TrajectoryOptimizer:
         total = float(node_costs.sum())
         if not (finite and math.isfinite(total)):
             ok, message = False, "non-finite solution"
+        elif status == TIMEOUT_STATUS:
+            message = f"the solve ran past to.max_seconds = {self.options.max_seconds:g} s"
         elif not ok:
             message = f"solver returned {status}"
         return SolveResult(
