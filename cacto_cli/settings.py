@@ -90,6 +90,12 @@ class TOSettings:
     acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", POSITIVE, "1e-04")
     max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", POSITIVE)
     solver_cache_mb: int = setting(768, "solver memory per worker", POSITIVE)
+    codegen: Literal["off", "auto", "on"] = setting(
+        "off",
+        "compile the NLP functions to C (cached on disk per problem shape): auto = when a C "
+        "compiler exists; see [Robust TO](robust-to.md)",
+    )
+    cache_dir: str = setting("", "where compiled NLP functions are cached (empty: $XDG_CACHE_HOME/cacto)")
     fallback: Literal["naive", "none"] = setting(
         "naive", "training: re-solve failed warm-started problems from the naive warm start"
     )
@@ -272,6 +278,7 @@ RESUMABLE_KEYS = (
     ("executor", "chunk"),
     ("to", "max_seconds"),
     ("to", "solver_cache_mb"),
+    ("to", "cache_dir"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
 )
@@ -286,6 +293,7 @@ HASHED_WHEN_CHANGED_KEYS = (
     ("training", "lr_schedule"),
     ("training", "lr_final"),
     ("training", "compare_naive"),
+    ("to", "codegen"),
 )
 
 

@@ -21,6 +21,7 @@ multiplier of the constraint whose left-hand side is x_t (the costate, up to sig
 from __future__ import annotations
 
 import math
+import sys
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ import numpy as np
 from cacto_cli.errors import UserInputError, WarmStartError
 from cacto_cli.problem import OptimalControlProblem, rollout_naive
 from cacto_cli.settings import TOSettings, to_settings
+from cacto_cli.to import codegen
 from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 
@@ -169,7 +171,7 @@ class TrajectoryOptimizer:
                 "tol_acceptable": opts.acceptable_tol,
                 "max_iter": opts.max_iter,
             }
-        function = ca.nlpsol(f"to_h{h}", opts.solver, nlp, settings)
+        function = _nlpsol(f"to_h{h}", opts, nlp, settings)
         size = (n + m) * h + n
         lbx = np.full(size, -np.inf)
         ubx = np.full(size, np.inf)
@@ -377,6 +379,33 @@ class TrajectoryOptimizer:
             multipliers=None,
             message=" ".join(why.split())[:300],
         )
+
+
+_warned: set[str] = set()
+
+
+def _warn_once(text: str) -> None:
+    if text not in _warned:
+        _warned.add(text)
+        print(f"warning: {text}", file=sys.stderr)
+
+
+def _nlpsol(name: str, opts: TOSettings, nlp: dict[str, Any], settings: dict[str, Any]) -> ca.Function:
+    """``nlpsol``, with its functions compiled (``to.codegen``) when asked and possible."""
+    compiler = codegen.find_compiler() if opts.codegen != "off" else None
+    if opts.codegen == "on" and compiler is None:
+        _warn_once("to.codegen: on, but no C compiler (cc, gcc or $CC) was found; TO runs interpreted")
+    if compiler is None:
+        return ca.nlpsol(name, opts.solver, nlp, settings)
+    directory = codegen.codegen_dir(opts.cache_dir)
+    try:
+        with codegen.scratch_directory() as scratch:
+            compiled = {**settings, **codegen.jit_options(directory, compiler, scratch)}
+            return ca.nlpsol(name, opts.solver, nlp, compiled)
+    except (OSError, RuntimeError) as exc:
+        first = " ".join(str(exc).split())[:200]
+        _warn_once(f"to.codegen: compiling the NLP functions failed ({first}); TO runs interpreted")
+        return ca.nlpsol(name, opts.solver, nlp, settings)
 
 
 def solve_ocp(
