@@ -90,10 +90,10 @@ class TOSettings:
     acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", POSITIVE, "1e-04")
     max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", POSITIVE)
     solver_cache_mb: int = setting(768, "solver memory per worker", POSITIVE)
-    codegen: Literal["off", "auto", "on"] = setting(
-        "off",
-        "compile the NLP functions to C (cached on disk per problem shape): auto = when a C "
-        "compiler exists; see [Robust TO](robust-to.md)",
+    codegen: Literal["false", "auto", "true"] = setting(
+        "false",
+        "compile the NLP functions to C, cached on disk per problem shape (true/on, false/off, "
+        "auto: when a C compiler exists)",
     )
     cache_dir: str = setting("", "where compiled NLP functions are cached (empty: $XDG_CACHE_HOME/cacto)")
     fallback: Literal["naive", "none"] = setting(

@@ -1,4 +1,5 @@
-"""Every TO solve bounded by ``to.max_seconds`` in-process too (both solvers)."""
+"""Every TO solve bounded by ``to.max_seconds`` in-process too (both solvers); compiled NLP
+functions cached on disk (``to.codegen``, ``to.cache_dir``)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,9 @@ import pytest
 
 from cacto_cli.config import load_config
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.run_dir import run_config_hash
+from cacto_cli.to import codegen, engine
+from cacto_cli.to.codegen import find_compiler
 from cacto_cli.to.engine import TIMEOUT_STATUS, TrajectoryOptimizer
 from cacto_cli.to.runner import TIMEOUT_STATUS as POOL_TIMEOUT_STATUS
 from cacto_cli.to.runner import OCPTask, TOPool
@@ -66,7 +70,7 @@ def test_forked_fatrop_solve_gives_the_in_process_numbers() -> None:
 
 def test_pool_counts_a_solver_stopped_timeout(arm: tuple) -> None:
     # IPOPT stops itself at the limit inside the worker: a timeout result, counted, the worker kept.
-    loaded, problem = arm
+    _, problem = arm
     spec = load_config(
         PLUGINS / "manipulator_3dof.yaml",
         [f"task.horizon={ARM_HORIZON}", "to.solver=ipopt", "to.max_seconds=0.5"],
@@ -77,3 +81,73 @@ def test_pool_counts_a_solver_stopped_timeout(arm: tuple) -> None:
     assert results[0].status == TIMEOUT_STATUS and not results[0].success
     assert results[1].success
     assert pool.last_phase.timeouts == 1
+
+
+# --- compiled NLP functions cached on disk (to.codegen) --------------------------------------------
+
+needs_compiler = pytest.mark.skipif(find_compiler() is None, reason="no C compiler (cc, gcc or $CC)")
+
+
+def _solve_fresh(problem: OptimalControlProblem, to: dict, x0: np.ndarray, horizon: int):
+    return TrajectoryOptimizer(problem, to).solve(x0, horizon)
+
+
+@needs_compiler
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_codegen_matches_interpreted_and_is_cached_by_shape(tmp_path: Path, solver: str) -> None:
+    loaded = load_config(PLUGINS / "double_integrator.yaml", ["task.horizon=12"])
+    problem = OptimalControlProblem(loaded.system, loaded.cost)
+    base = {**loaded.data["to"], "solver": solver, "cache_dir": str(tmp_path)}
+    x0 = np.array([5.0, -3.0, 1.0, 0.5])
+    interpreted = _solve_fresh(problem, {**base, "codegen": "false"}, x0, 12)
+    assert not (tmp_path / "to-codegen").exists()  # off compiles nothing
+    compiled = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 12)
+    objects = sorted((tmp_path / "to-codegen").glob("*.o"))
+    assert len(objects) == 1  # one shape, one object file
+    assert compiled.status == interpreted.status and compiled.success
+    assert compiled.total_cost == pytest.approx(interpreted.total_cost, rel=1e-6)
+    np.testing.assert_allclose(compiled.states, interpreted.states, atol=1e-6)
+    # Another optimizer (as another process would) reuses the object; another horizon adds one.
+    stamp = objects[0].stat().st_mtime_ns
+    again = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 12)
+    assert again.total_cost == compiled.total_cost
+    assert sorted((tmp_path / "to-codegen").glob("*.o")) == objects
+    assert objects[0].stat().st_mtime_ns == stamp
+    other = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 10)
+    assert other.success and len(list((tmp_path / "to-codegen").glob("*.o"))) == 2
+
+
+def test_codegen_without_a_compiler_runs_interpreted_with_one_warning(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(codegen, "find_compiler", lambda: None)
+    monkeypatch.setattr(engine, "_warned", set())
+    loaded = load_config(PLUGINS / "double_integrator.yaml", ["task.horizon=8"])
+    problem = OptimalControlProblem(loaded.system, loaded.cost)
+    to = {**loaded.data["to"], "codegen": "true", "cache_dir": str(tmp_path)}
+    x0 = np.array([2.0, 1.0, 0.0, 0.0])
+    first = _solve_fresh(problem, to, x0, 8)
+    second = _solve_fresh(problem, to, x0, 6)
+    assert first.success and second.success
+    err = capsys.readouterr().err
+    assert err.count("warning: to.codegen: true, but no C compiler") == 1
+    assert not (tmp_path / "to-codegen").exists()
+    # auto without a compiler is silent
+    _solve_fresh(problem, {**to, "codegen": "auto"}, x0, 5)
+    assert "warning" not in capsys.readouterr().err
+
+
+def test_cache_dir_defaults_to_xdg_and_does_not_change_the_config_hash(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert codegen.codegen_dir("") == tmp_path / "cacto" / "to-codegen"
+    assert codegen.codegen_dir(str(tmp_path / "mine")) == tmp_path / "mine" / "to-codegen"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    assert codegen.codegen_dir("") == Path.home() / ".cache" / "cacto" / "to-codegen"
+    path = PLUGINS / "double_integrator.yaml"
+    plain = run_config_hash(load_config(path, []).data)
+    assert run_config_hash(load_config(path, [f"to.cache_dir={tmp_path}"]).data) == plain
+    assert run_config_hash(load_config(path, ["to.codegen=off"]).data) == plain
+    assert run_config_hash(load_config(path, ["to.codegen=on"]).data) != plain
+    assert load_config(path, ["to.codegen=on"]).settings.to.codegen == "true"  # YAML reads on as true

@@ -392,9 +392,9 @@ def _warn_once(text: str) -> None:
 
 def _nlpsol(name: str, opts: TOSettings, nlp: dict[str, Any], settings: dict[str, Any]) -> ca.Function:
     """``nlpsol``, with its functions compiled (``to.codegen``) when asked and possible."""
-    compiler = codegen.find_compiler() if opts.codegen != "off" else None
-    if opts.codegen == "on" and compiler is None:
-        _warn_once("to.codegen: on, but no C compiler (cc, gcc or $CC) was found; TO runs interpreted")
+    compiler = codegen.find_compiler() if opts.codegen != "false" else None
+    if opts.codegen == "true" and compiler is None:
+        _warn_once("to.codegen: true, but no C compiler (cc, gcc or $CC) was found; TO runs interpreted")
     if compiler is None:
         return ca.nlpsol(name, opts.solver, nlp, settings)
     directory = codegen.codegen_dir(opts.cache_dir)
