@@ -3,6 +3,8 @@ functions cached on disk (``to.codegen``, ``to.cache_dir``)."""
 
 from __future__ import annotations
 
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -13,6 +15,7 @@ from cacto_cli.config import load_config
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import run_config_hash
 from cacto_cli.to import codegen, engine
+from cacto_cli.to.bounded import call_bounded
 from cacto_cli.to.codegen import find_compiler
 from cacto_cli.to.engine import TIMEOUT_STATUS, TrajectoryOptimizer
 from cacto_cli.to.runner import TIMEOUT_STATUS as POOL_TIMEOUT_STATUS
@@ -151,3 +154,52 @@ def test_cache_dir_defaults_to_xdg_and_does_not_change_the_config_hash(
     assert run_config_hash(load_config(path, ["to.codegen=off"]).data) == plain
     assert run_config_hash(load_config(path, ["to.codegen=on"]).data) != plain
     assert load_config(path, ["to.codegen=on"]).settings.to.codegen == "true"  # YAML reads on as true
+
+
+def test_call_bounded_returns_raises_and_never_leaves_its_child() -> None:
+    def stats() -> dict:
+        return {"return_status": "x", "iter_count": 3, "fatrop": {"return_flag": 0, "big": [1] * 9}}
+
+    before = _children()
+    arrays, got = call_bounded(lambda: (np.arange(4.0), None, np.ones((2, 2))), stats, (0, 2), 30.0)
+    np.testing.assert_array_equal(arrays[0], np.arange(4.0))
+    np.testing.assert_array_equal(arrays[1], np.ones(4))
+    assert got == {"return_status": "x", "iter_count": 3, "fatrop": {"return_flag": 0}}
+
+    def fails() -> tuple:
+        raise RuntimeError("evaluation failed at node 3")
+
+    with pytest.raises(RuntimeError, match="evaluation failed at node 3"):
+        call_bounded(fails, stats, (0,), 30.0)
+    start = time.perf_counter()
+    assert call_bounded(lambda: time.sleep(3600) or (), stats, (0,), 0.2) is None
+    assert time.perf_counter() - start < 10.0
+
+    class Interrupted(Exception):
+        pass
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise Interrupted
+
+    previous = signal.signal(signal.SIGALRM, interrupt)
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        with pytest.raises(Interrupted):
+            call_bounded(lambda: time.sleep(3600) or (), stats, (0,), 3600.0)
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+    assert _children() <= before  # the killed children were reaped, none is left sleeping
+
+
+def _children() -> set[int]:
+    """This process's child processes (Linux /proc)."""
+    found = set()
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == os.getpid():
+            found.add(int(stat.parent.name))
+    return found

@@ -117,9 +117,11 @@ def call_bounded(
         os.close(read_fd)
         _child(write_fd, call, stats, keep)
     os.close(write_fd)
+    data: bytes | None = None
     try:
         data = _read_until(read_fd, time.monotonic() + seconds)
     finally:
+        # Past the limit, or interrupted (Ctrl-C, SIGTERM): the child never outlives the call.
         os.close(read_fd)
         if data is None:
             os.kill(pid, signal.SIGKILL)
