@@ -317,7 +317,7 @@ def test_a_worker_builds_the_problem_of_a_parent_from_before_the_task_section() 
     """A study started before the task section spawns workers of this code: their ProblemSpec has no
     task and the task keys among the system options, as that code sent them."""
     from cacto_cli.settings import PluginSettings, ProblemSpec
-    from cacto_cli.to.runner import _Worker
+    from cacto_cli.to.worker import ProblemWorker as _Worker
 
     loaded = load_config(PLUGINS / "quickstart.yaml")
     legacy_options = {"urdf": "", "dt": 0.05, "horizon": 60, "control_max": [2.0, 2.0]}

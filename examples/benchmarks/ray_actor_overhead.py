@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from executor_scaling import di_hard_region
 
 from cacto_cli.to.ray_pool import RayPool, _Actor, ray_module
-from cacto_cli.to.runner import _WORKER_THREADS, TOPool
+from cacto_cli.to.runner import TOPool
+from cacto_cli.to.worker import WORKER_THREADS
 
 TICKS = os.sysconf("SC_CLK_TCK")
 POOLS = ("local", "local_nice15", "ray", "ray_nice0")
@@ -45,7 +46,7 @@ class NicenessPool(RayPool):
         self.extra_env = extra_env
 
     def _new_actor(self) -> _Actor:
-        env = {k: v for k, v in _WORKER_THREADS.items() if k not in os.environ} | self.extra_env
+        env = {k: v for k, v in WORKER_THREADS.items() if k not in os.environ} | self.extra_env
         handle = self._remote_class.options(runtime_env={"env_vars": env}).remote(self.spec)
         return _Actor(handle, handle.ready.remote())
 
