@@ -17,7 +17,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator, Sequence
 from types import TracebackType
-from typing import Any, Generic
+from typing import Any, Generic, TypeVar
 
 from cacto_cli.errors import InternalFailure
 from cacto_cli.progress import PhaseProgress, is_verbose
@@ -44,6 +44,9 @@ DEPTH = 2
 POLL_SECONDS = 0.25
 # Weight of the latest call in the running estimate of a worker's seconds per problem.
 ESTIMATE_WEIGHT = 0.3
+
+
+ExecutorT = TypeVar("ExecutorT", bound="Executor[Any]")
 
 
 class Executor(ABC, Generic[SlotT]):
@@ -124,7 +127,7 @@ class Executor(ABC, Generic[SlotT]):
         return f"a {self.worker_noun} died while starting"
 
     # -- life cycle ------------------------------------------------------------------------------
-    def __enter__(self) -> Executor[SlotT]:
+    def __enter__(self: ExecutorT) -> ExecutorT:
         self.start()
         return self
 
