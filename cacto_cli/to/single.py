@@ -16,7 +16,7 @@ from cacto_cli.contracts import System
 from cacto_cli.errors import InvalidArgument
 from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.executor import make_executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 
 
 def horizon_from_t0(system: System, t0: float) -> int:
