@@ -76,7 +76,8 @@ nav:
   - Robots from URDF: robots.md
   - Writing a plugin: plugins.md
   - Running on a cluster: cluster.md
-  # Pages of other features go here as they land: executors.md, run-directories.md, tracking.md,
+  - Executors: executors.md
+  # Pages of other features go here as they land: run-directories.md, tracking.md,
   # animate.md, simulate.md, reliability.md.
   - Studies and the paper: studies.md
   - Results: results.md
