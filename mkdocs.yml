@@ -77,8 +77,9 @@ nav:
   - Writing a plugin: plugins.md
   - Running on a cluster: cluster.md
   - Executors: executors.md
+  - Reliability: reliability.md
   # Pages of other features go here as they land: run-directories.md, tracking.md,
-  # animate.md, simulate.md, reliability.md.
+  # animate.md, simulate.md.
   - Studies and the paper: studies.md
   - Results: results.md
   - Performance: performance.md
