@@ -147,6 +147,12 @@ class TOSettings:
     acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", TOLERANCE, "1e-04")
     max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", SECONDS)
     solver_cache_mb: int = setting(768, "solver memory per worker", in_range(1, 2**20))
+    codegen: Literal["false", "auto", "true"] = setting(
+        "false",
+        "compile the NLP functions to C, cached on disk per problem shape (true/on, false/off, "
+        "auto: when a C compiler exists)",
+    )
+    cache_dir: str = setting("", "where compiled NLP functions are cached (empty: $XDG_CACHE_HOME/cacto)")
     fallback: Literal["naive", "none"] = setting(
         "naive", "training: re-solve failed warm-started problems from the naive warm start"
     )
@@ -335,6 +341,7 @@ RESUMABLE_KEYS = (
     ("executor", "chunk"),
     ("to", "max_seconds"),
     ("to", "solver_cache_mb"),
+    ("to", "cache_dir"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
 )
@@ -349,6 +356,7 @@ HASHED_WHEN_CHANGED_KEYS = (
     ("training", "lr_schedule"),
     ("training", "lr_final"),
     ("training", "compare_naive"),
+    ("to", "codegen"),
 )
 
 
