@@ -266,6 +266,7 @@ LAYERS = {
     # 2: engines: trajectory optimization, networks and their data
     "cacto_cli.to": 2,
     "cacto_cli.learning": 2,
+    "cacto_cli.tracking": 2,  # experiment tracking, which the metrics log feeds
     # 3: the run directory
     "cacto_cli.run_dir": 3,
     # 4: use cases: training, evaluation, export
@@ -274,6 +275,8 @@ LAYERS = {
     "cacto_cli.evaluation": 4,
     "cacto_cli.export": 4,
     "cacto_cli.study": 4,
+    "cacto_cli.visuals": 4,  # drawing, animations, time plots
+    "cacto_cli.simulation": 4,  # closed-loop simulation
     # 5: the command line
     "cacto_cli.commands": 5,
     "cacto_cli.app": 5,

@@ -198,8 +198,16 @@ def evaluate_run(
     outcome.files["trajectories_png"] = plot_rollouts(
         loaded, items, out / "trajectories.png", title, naive_states
     )
+    from cacto_cli.visuals.time_plots import evaluation_time_plots
+
+    assert warm.controls is not None
+    outcome.files.update(evaluation_time_plots(system, problem, chosen.critic, rollout_states, warm.controls,
+                                               policy, naive, out, chosen.name))  # fmt: skip
     outcome.files["csv"] = write_evaluate_csv(out / "evaluate.csv", system.state_names, outcome.rows())
     # The JSON summary lists itself among the files, so its path is recorded before it is written.
     outcome.files["json"] = out / "evaluate.json"
     write_json(outcome.files["json"], outcome.record())
+    from cacto_cli.tracking import log_figures
+
+    log_figures(run.path, list(outcome.files.values()), chosen.updates)  # the run's tracker, if any
     return outcome
