@@ -29,14 +29,12 @@ from cacto_cli.contracts import (
     validate_system,
 )
 from cacto_cli.errors import ConfigError, UserInputError
+from cacto_cli.migrate.contract_v1 import adopt_whole_system
+from cacto_cli.migrate.task_keys import spec_task
 from cacto_cli.plugin_options import OptionError
 from cacto_cli.plugins import one_line
-from cacto_cli.progress import log_line
 from cacto_cli.settings import PluginSettings
-from cacto_cli.task import MAX_HORIZON, TaskSettings, resolve_task, split_legacy_keys
-
-# The systems a first-contract notice was printed for in this process (once each).
-_NOTIFIED: set[str] = set()
+from cacto_cli.task import TaskSettings, resolve_task
 
 
 class PluginLookup(Protocol):
@@ -87,18 +85,10 @@ def exc_text(exc: BaseException) -> str:
 def spec_system_and_task(
     system: PluginSettings, task: TaskSettings | None, plugins: PluginLookup, source: str
 ) -> tuple[PluginSettings, TaskSettings]:
-    """The system settings and task of a ProblemSpec. A spec without a task comes from a process of
-    the code before the task section (a study that started then spawns workers of this code): its
-    task keys are still system options, read as the configuration loader reads them."""
+    """The system settings and task of a ProblemSpec (one without a task is migrated)."""
     if task is not None:
         return system, task
-    plugin = plugins.system(system.name)
-    options, raw_task, _ = split_legacy_keys(
-        system.options, {}, plugin.defaults(), plugin.legacy_task_options, source
-    )
-    options.pop("name", None)
-    resolved = TaskSettings.from_dict(resolve_task(raw_task, plugin.task_defaults, source))
-    return PluginSettings(system.name, options), resolved
+    return spec_task(system, plugins.system(system.name), source)
 
 
 def build_system(
@@ -135,7 +125,7 @@ def build_system(
         return _build_failure("system", choice.name, owner, plugin, options, source, "refused", str(exc))
 
     if isinstance(built, System):
-        return _first_contract_system(choice.name, owner, built, plugin, task, source, notices, refused)
+        return adopt_whole_system(choice.name, owner, built, plugin, task, source, notices, refused)
     try:
         dynamics = validate_dynamics(built)
         check_declared_names(plugin, dynamics)
@@ -177,51 +167,6 @@ def system_from_plugin(
     resolved = TaskSettings.from_dict(resolve_task(dict(task or {}), plugin.task_defaults, where))
     choice = PluginSettings(plugin.name, {**plugin.defaults(), **dict(options or {})})
     return build_system(choice, _OnePlugin(plugin), where, resolved, notices=False)
-
-
-def _first_contract_system(
-    name: str,
-    owner: str,
-    built: System,
-    plugin: SystemPlugin,
-    task: TaskSettings,
-    source: str,
-    notices: bool,
-    refused: Any,
-) -> System:
-    """A system whose build returns a whole System (the first contract): its own dt, horizon …"""
-    if notices and name not in _NOTIFIED:
-        _NOTIFIED.add(name)
-        log_line(
-            f"notice: {owner}: system {name!r} returns a whole System (plugin contract v1, deprecated); "
-            "its task comes from its own options: have build return cacto_cli.contracts.Dynamics"
-        )
-    given = [k for k, v in task.to_dict().items() if k != "regions" and v is not None]
-    if given:
-        raise ConfigError(
-            source,
-            f"task.{given[0]}",
-            f"system {name!r} follows plugin contract v1 and sets its own time step, horizon and "
-            "limits (its system: options); the task: section applies to contract-v2 systems (give "
-            f"these under system:, or install a version of {owner} made for contract v2)",
-        )
-    try:
-        system = validate_system(built)
-        check_declared_names(plugin, system)
-    except PluginContractError as exc:
-        raise refused(exc) from None
-    if system.horizon > MAX_HORIZON:
-        key = "system.horizon" if "horizon" in plugin.defaults() else "system"
-        message = f"a horizon of {system.horizon} steps is more than the {MAX_HORIZON} cacto supports"
-        raise ConfigError(source, key, message)
-    if task.regions:
-        regions = dict(system.regions)
-        for region, raw in task.regions.items():
-            regions[str(region)] = build_region(
-                source, str(region), raw, system.state_names, system.dt, system.horizon, "task.regions"
-            )
-        system = System(**{**system.__dict__, "regions": regions})
-    return system
 
 
 def build_cost(choice: PluginSettings, system: System, plugins: PluginLookup, source: str) -> Cost:

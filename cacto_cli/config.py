@@ -24,6 +24,8 @@ from cacto_cli.building import PluginLookup, build_cost, build_regions, build_sy
 from cacto_cli.contracts import Cost, Region, System
 from cacto_cli.errors import ConfigError, UserInputError, brief
 from cacto_cli.files import atomic_write_text
+from cacto_cli.migrate.layout import StoredLayout
+from cacto_cli.migrate.task_keys import move_task_keys, override_target
 from cacto_cli.plugins import get_registry, suggest
 from cacto_cli.progress import log_line
 from cacto_cli.settings import (
@@ -35,7 +37,7 @@ from cacto_cli.settings import (
     Settings,
     resolve_section,
 )
-from cacto_cli.task import MAX_MAGNITUDE, TASK_KEYS, resolve_task, split_legacy_keys
+from cacto_cli.task import MAX_MAGNITUDE, resolve_task
 
 __all__ = [
     "PLUGIN_SECTIONS",
@@ -238,10 +240,7 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     data = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
-        if len(parts) == 2 and parts[0] == "system" and parts[1] in TASK_KEYS and "task" in data:
-            # A configuration with a task: section holds its task keys there (the old name still works).
-            log_line(f"notice: --set {parts[0]}.{parts[1]}: a task key now, read as task.{parts[1]}")
-            parts = ["task", parts[1]]
+        parts = override_target(parts, data)
         node = data
         for part in parts[:-1]:
             child = node.get(part)
@@ -323,8 +322,8 @@ def resolve_settings(
 ) -> Settings:
     """Validate a raw configuration and fill in every default: the typed :class:`Settings`.
 
-    Task keys in ``system:`` (the layout before the ``task:`` section) are read as ``task:`` keys,
-    with a one-line notice naming them (``notices``); the result is the same as the new layout's.
+    An earlier layout is read as today's (:mod:`cacto_cli.migrate.task_keys`), with a one-line
+    notice naming the keys it moved (``notices``).
     """
     registry = registry or get_registry()
     for section in data:
@@ -349,9 +348,7 @@ def resolve_settings(
             )
         plugin = getter(name)
         if section == "system":
-            raw, raw_task, moved = split_legacy_keys(
-                raw, raw_task, plugin.defaults(), plugin.legacy_task_options, source
-            )
+            raw, raw_task, moved = move_task_keys(raw, raw_task, plugin, source)
             if moved and notices:
                 are = "is a task key" if len(moved) == 1 else "are task keys"
                 log_line(f"notice: {source}: {', '.join(moved)} {are} now (read as such; move under task:)")
@@ -383,9 +380,8 @@ class LoadedConfig:
     system: System
     cost: Cost
     regions: dict[str, Region]
-    # A run directory made before the task section: its stored system section (task keys inside),
-    # which keys its evaluation cache as it was keyed then.
-    legacy_system: Mapping[str, Any] | None = None
+    # The layout of the run directory it was read from (its evaluation cache is keyed by it).
+    layout: StoredLayout | None = None
 
     @property
     def data(self) -> dict[str, Any]:
@@ -402,14 +398,14 @@ def build_problem_parts(
     settings: Settings,
     source: str,
     plugins: PluginLookup | None = None,
-    legacy_system: Mapping[str, Any] | None = None,
+    layout: StoredLayout | None = None,
 ) -> LoadedConfig:
     """Build and validate the system, cost and regions of resolved settings."""
     plugins = plugins or get_registry()
     system = build_system(settings.system, plugins, source, settings.task)
     cost = build_cost(settings.cost, system, plugins, source)
     regions = build_regions(system, settings.evaluation.regions, source)
-    return LoadedConfig(source, settings, system, cost, regions, legacy_system)
+    return LoadedConfig(source, settings, system, cost, regions, layout)
 
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> LoadedConfig:
@@ -422,10 +418,10 @@ def load_config(path: str | Path, overrides: list[str] | None = None) -> LoadedC
 def load_resolved(
     resolved: Mapping[str, Any],
     source: str = "<resolved config>",
-    legacy_system: Mapping[str, Any] | None = None,
+    layout: StoredLayout | None = None,
 ) -> LoadedConfig:
     """Rebuild a configuration already resolved (e.g. the copy stored in a run directory)."""
-    return build_problem_parts(resolve_settings(resolved, source, notices=False), source, None, legacy_system)
+    return build_problem_parts(resolve_settings(resolved, source, notices=False), source, None, layout)
 
 
 def dump_config(resolved: Mapping[str, Any], path: str | Path) -> None:

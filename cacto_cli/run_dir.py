@@ -1,15 +1,14 @@
 """The run directory of a training run (SPEC §9): one type that knows its files.
 
-``RUN_DIR/config.yaml`` (the resolved configuration), ``metrics.jsonl``, ``buffer.h5``,
-``checkpoints/NNNNNNN.h5``, ``eval/`` (evaluation outputs, ``eval/cache/`` for grid results) and
-``export/``. Train, evaluate, grid-eval and export all open a run through :class:`RunDir`: the
-configuration, the typed settings, the system and cost (built once, on first use), the checkpoints
-and the policy and critic of one of them.
+``RUN_DIR/config.yaml`` (the resolved configuration), ``layout.json`` (its layout version),
+``metrics.jsonl``, ``buffer.h5``, ``checkpoints/NNNNNNN.h5``, ``eval/`` (evaluation outputs,
+``eval/cache/`` for grid results) and ``export/`` (docs/run-directories.md). Train, evaluate,
+grid-eval and export all open a run through :class:`RunDir`: the configuration, the typed settings,
+the system and cost (built once, on first use), the checkpoints and the policy and critic of one.
 """
 
 from __future__ import annotations
 
-import copy
 import datetime as _dt
 import os
 from functools import cached_property
@@ -26,7 +25,11 @@ from cacto_cli.config import (
 )
 from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
 from cacto_cli.files import DirectoryLock, check_writable, remove_stale_temporaries
-from cacto_cli.settings import HASHED_WHEN_CHANGED_KEYS, RESUMABLE_KEYS, SCHEMA, Settings
+from cacto_cli.migrate.layout import StoredLayout, earlier_hashes, read_layout, stored_form, write_layout
+from cacto_cli.run_hash import run_config_hash
+
+__all__ = ["RunDir", "run_config_hash"]
+from cacto_cli.settings import Settings
 
 if TYPE_CHECKING:
     from cacto_cli.learning.checkpoint import Checkpoint, PolicyCheckpoint
@@ -42,41 +45,16 @@ EXPORT_DIR = "export"
 LOCK_FILE = "cacto.lock"
 
 
-def run_config_hash(resolved: dict[str, Any]) -> str:
-    """Hash of a resolved configuration without the keys a resume may change (what a checkpoint
-    must match). It changes with any other key or value of the stored mapping, its types included:
-    a new non-resumable key (even with a default), a renamed one, or an int stored as a float; the
-    keys of ``HASHED_WHEN_CHANGED_KEYS`` count only when they differ from their defaults."""
-    from cacto_cli.storage import config_hash
-
-    trimmed = copy.deepcopy(resolved)
-    for section, key in RESUMABLE_KEYS:
-        trimmed.get(section, {}).pop(key, None)
-    for section, key in HASHED_WHEN_CHANGED_KEYS:
-        options = trimmed.get(section, {})
-        if key in options and options[key] == SCHEMA[section][key].default:
-            del options[key]
-    return config_hash(trimmed)
-
-
 def _holds_files(folder: Path) -> bool:
     """Whether a folder holds anything but a lock file (which a failed attempt may leave)."""
     return any(entry.name != LOCK_FILE for entry in folder.iterdir())
 
 
-def legacy_config_hash(settings: Settings, legacy_system: dict[str, Any]) -> str:
-    """The hash that the code before the ``task:`` section gave a run directory: the same sections,
-    with the task keys inside its stored ``system:`` section and no ``task:`` section."""
-    resolved = {k: v for k, v in settings.to_dict().items() if k != "task"}
-    return run_config_hash({**resolved, "system": copy.deepcopy(legacy_system)})
-
-
 class RunDir:
     """A training run's directory; open one with :meth:`open` (existing) or :meth:`create` (new).
 
-    A run made before the ``task:`` section (its config.yaml has the task keys in ``system:``) keeps
-    that layout: ``legacy_system`` is its stored system section, its checkpoints carry the hash of
-    that layout (:func:`legacy_config_hash`), and its evaluation cache is keyed as it was then.
+    ``layout``: how the directory was written (:mod:`cacto_cli.migrate.layout`); a run of an earlier
+    layout is read as today's, keeps its layout on disk and accepts the hashes its checkpoints carry.
     """
 
     def __init__(
@@ -84,12 +62,12 @@ class RunDir:
         path: str | os.PathLike[str],
         resolved: dict[str, Any],
         settings: Settings,
-        legacy_system: dict[str, Any] | None = None,
+        layout: StoredLayout | None = None,
     ) -> None:
         self.path = Path(path)
         self.resolved = resolved
         self.settings = settings
-        self.legacy_system = legacy_system
+        self.layout = layout or StoredLayout()
         self._lock = DirectoryLock(self.path / LOCK_FILE)
         self._created = False  # whether this object made the folder (remove() deletes it then)
 
@@ -111,8 +89,7 @@ class RunDir:
             raise UserInputError(f"{folder}: not a cacto run directory (no {CONFIG_FILE})")
         stored = read_yaml(config)
         settings = resolve_settings(stored, str(config), notices=False)
-        legacy = stored.get("system") if "task" not in stored else None
-        return cls(folder, settings.to_dict(), settings, copy.deepcopy(legacy) if legacy else None)
+        return cls(folder, settings.to_dict(), settings, read_layout(folder, stored))
 
     @classmethod
     def create(
@@ -141,6 +118,7 @@ class RunDir:
             raise RunDirExistsError(str(folder))
         try:
             run.checkpoint_dir.mkdir(exist_ok=True)
+            write_layout(folder)  # before config.yaml, which makes the folder a run directory
             dump_config(run.resolved, run.config_path)
         except BaseException:  # a signal or a full disk half-way: no half-made run is left behind
             run.remove()
@@ -197,11 +175,7 @@ class RunDir:
         """Store changed settings (on resume only keys outside the configuration hash change)."""
         self.settings = settings
         self.resolved = settings.to_dict()
-        stored = self.resolved
-        if self.legacy_system is not None:  # a run made before the task section keeps its layout
-            stored = {k: v for k, v in stored.items() if k != "task"}
-            stored["system"] = copy.deepcopy(self.legacy_system)
-        dump_config(stored, self.config_path)
+        dump_config(stored_form(self.resolved, self.layout), self.config_path)
 
     def use_executor(self, overrides: list[str]) -> None:
         """Run this invocation's TO elsewhere: ``executor.*`` overrides (``--set``) applied in memory,
@@ -271,18 +245,14 @@ class RunDir:
         return run_config_hash(self.resolved)
 
     def accepts_hash(self, digest: str) -> bool:
-        """Whether a checkpoint's configuration hash is this run's (in its layout before the task
-        section too, for a run made then)."""
-        if digest == self.config_hash:
-            return True
-        return self.legacy_system is not None and digest == legacy_config_hash(
-            self.settings, self.legacy_system
-        )
+        """Whether a checkpoint's configuration hash is this run's (or, for a run of an earlier
+        layout, the hash its release gave it)."""
+        return digest == self.config_hash or digest in earlier_hashes(self.resolved, self.layout)
 
     @cached_property
     def loaded(self) -> LoadedConfig:
         """The run's system, cost and regions, built on first use."""
-        return load_resolved(self.resolved, str(self.config_path), self.legacy_system)
+        return load_resolved(self.resolved, str(self.config_path), self.layout)
 
     # -- checkpoints -------------------------------------------------------------------------------
     def checkpoint_path(self, updates: int) -> Path:

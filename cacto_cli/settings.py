@@ -353,19 +353,6 @@ RESUMABLE_KEYS = (
     ("training", "tracking"),
 )
 
-# Keys added after run directories were made with the code before them: left out of the
-# configuration hash while at their defaults (which reproduce the earlier code exactly), so those
-# runs, whose config.yaml lacks them, keep their hash; any other value is hashed as usual.
-HASHED_WHEN_CHANGED_KEYS = (
-    ("training", "biased_sampling"),
-    ("training", "biased_candidates"),
-    ("training", "biased_score"),
-    ("training", "lr_schedule"),
-    ("training", "lr_final"),
-    ("training", "compare_naive"),
-    ("to", "codegen"),
-)
-
 
 @dataclass(frozen=True)
 class Settings:

@@ -7,9 +7,8 @@ named regions. A system plugin suggests values (``SystemPlugin.task_defaults``, 
 them. ``null`` (the stored form of an unset key) means "what the system suggests, else cacto's rule":
 the state scales are max(|low|, |high|) of the sampling box, the integrator ``rk4`` with one substep.
 
-Configurations written before this section gave these keys in ``system:``; :func:`split_legacy_keys`
-moves them here, so that such a file and its twin with a ``task:`` section are one configuration
-(one hash, one run).
+Earlier configurations gave these keys in ``system:``; :mod:`cacto_cli.migrate.task_keys` moves
+them here on load.
 """
 
 from __future__ import annotations
@@ -212,30 +211,6 @@ def check_sampling_box(source: str, prefix: str, low: Iterable[float], high: Ite
                 f"{prefix}.sampling_high[{i}]",
                 f"must be greater than sampling_low[{i}] = {lo:g}, got {hi:g}",
             )
-
-
-def split_legacy_keys(
-    system: Mapping[str, Any], task: Mapping[str, Any], options: Any, renames: Mapping[str, str], source: str
-) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
-    """Move the task keys of a ``system:`` section written before the ``task:`` section into it.
-
-    ``options``: the plugin's option names (a key the plugin still takes stays its own), ``renames``:
-    old option -> task key. An empty list (the robots' "derived") becomes ``null``. Returns the
-    system section, the task section and the moved keys; a key given in both places is an error.
-    """
-    system_out, task_out, moved = {}, dict(task), []
-    for key, value in system.items():
-        target = renames.get(key, key if key in TASK_KEYS else None)
-        if key == "name" or key in options or target is None:
-            system_out[key] = value
-            continue
-        if target in task:
-            raise ConfigError(
-                source, f"system.{key}", f"also given as task.{target}; keep only task.{target}"
-            )
-        task_out[target] = None if value == [] else value
-        moved.append(f"system.{key}")
-    return system_out, task_out, moved
 
 
 def task_markdown_table() -> str:

@@ -103,7 +103,7 @@ def test_a_stored_config_accepts_the_hash_its_checkpoints_carry(tmp_path: Path, 
     (tests/data/resolved_v1) accept the hash their checkpoints carry, as ``cacto train --resume``
     checks it, and resolve to the same configuration as their new layout."""
     run = RunDir.open(v1_run_dir(tmp_path, name))
-    assert run.legacy_system is not None and "dt" in run.legacy_system
+    assert run.layout.system is not None and "dt" in run.layout.system
     assert run.accepts_hash(HASHES[name]) and run.accepts_hash(run.config_hash)
     assert not run.accepts_hash("0" * 64)
     stored = read_yaml(RESOLVED_V1 / f"{name}.yaml")
@@ -145,7 +145,7 @@ def test_a_run_dir_hash_survives_a_resumable_override(tmp_path: Path) -> None:
     run.write_config(changed)
     again = RunDir.open(run.path)
     assert again.settings.executor.workers == 7 and again.config_hash == before
-    assert again.legacy_system is None and "task" in read_yaml(run.config_path)
+    assert again.layout.system is None and "task" in read_yaml(run.config_path)
 
 
 def test_a_v1_run_dir_keeps_its_layout_when_rewritten(tmp_path: Path) -> None:

@@ -173,7 +173,7 @@ def copy_run(tmp_path: Path) -> Path:
 
 def test_a_run_made_before_the_task_section_opens_with_its_checkpoint_and_cache(tmp_path: Path) -> None:
     run = RunDir.open(copy_run(tmp_path))
-    assert run.legacy_system is not None and run.legacy_system["horizon"] == 30
+    assert run.layout.system is not None and run.layout.system["horizon"] == 30
     assert run.settings.task.horizon == 30 and run.settings.system.options == {"mesh": 0.25}
     (_, path), *_ = run.checkpoints()
     checkpoint = run.load_checkpoint(path)  # its hash is the one the old layout gave

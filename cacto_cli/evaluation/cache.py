@@ -20,6 +20,7 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.evaluation.grid import GridSpec, safe_name
 from cacto_cli.evaluation.results import GridResult, grid_record, result_from_record
 from cacto_cli.files import atomic_write_text
+from cacto_cli.migrate.cache_keys import problem_sections
 from cacto_cli.progress import log_line
 from cacto_cli.settings import section_to_dict
 
@@ -63,13 +64,7 @@ def cache_key(
         ),
         "mesh": float(spec.mesh if grid.mesh is None else grid.mesh),
         "fix": {k: float(grid.fix[k]) for k in sorted(grid.fix)},
-        # A run made before the task section is keyed as it was then (its system section held the
-        # task), so that its cached results stay valid.
-        **(
-            {"system": _plain(loaded.legacy_system)}
-            if loaded.legacy_system is not None
-            else {"system": _plain(settings.system.to_dict()), "task": _plain(settings.task.to_dict())}
-        ),
+        **_plain(problem_sections(settings.system.to_dict(), settings.task.to_dict(), loaded.layout)),
         "cost": _plain(settings.cost.to_dict()),
         "to": to,
         "actor": actor_digest,
