@@ -369,7 +369,7 @@ class SystemPlugin(_PluginOptions):
     # The task values this system suggests (``task:`` keys: dt, horizon, integrator, sampling box …),
     # which the configuration's ``task:`` section overrides.
     task_defaults: Mapping[str, Any] = field(default_factory=dict)
-    # Options that configurations written before the task section gave this system and that are
+    # Options that earlier configurations gave this system and that are
     # task keys now under another name (old option -> task key), e.g. {"torque_max": "control_max"}.
     legacy_task_options: Mapping[str, str] = field(default_factory=dict)
 

@@ -62,6 +62,7 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "prioritized_beta": 0.4,
         "prioritized_epsilon": 1e-06,
         "checkpoint_every": 5000,
+        "keep_checkpoints": 5,
         "device": "cpu",
         "compile": "auto",
         "seed": 0,

@@ -231,6 +231,12 @@ class TrainingSettings:
     prioritized_beta: float = setting(0.4, "importance-weight exponent β", FRACTION)
     prioritized_epsilon: float = setting(1e-6, "priority offset ε", UNIT_INTERVAL, "1e-06")
     checkpoint_every: int = setting(5000, "updates between checkpoints", in_range(1, MAX_COUNT))
+    keep_checkpoints: int = setting(
+        5,
+        "checkpoints kept: the last N, plus the latest and every one an evaluation refers to "
+        "(docs/run-directories.md); 0 keeps all",
+        in_range(0, MAX_COUNT),
+    )
     device: Literal["cpu", "cuda", "auto"] = setting("cpu", "where the networks train")
     compile: Literal["auto", "true", "false"] = setting(
         "auto",
@@ -341,6 +347,7 @@ RESUMABLE_KEYS = (
     ("training", "max_updates"),
     ("training", "device"),
     ("training", "compile"),
+    ("training", "keep_checkpoints"),
     ("executor", "kind"),
     ("executor", "workers"),
     ("executor", "address"),

@@ -243,7 +243,7 @@ def load_optimizer_state(group: h5py.Group, optimizer: torch.optim.Optimizer) ->
 
 
 def capture_rng_states(np_rng: np.random.Generator) -> dict[str, Any]:
-    """Capture Python ``random``, NumPy's legacy global RNG, ``np_rng`` and torch's CPU RNG."""
+    """Capture Python ``random``, NumPy's global RNG (MT19937), ``np_rng`` and torch's CPU RNG."""
     return {
         "python": random.getstate(),
         "numpy_global": np.random.get_state(legacy=True),
@@ -322,10 +322,10 @@ def read_rng_states(group: h5py.Group) -> dict[str, Any]:
     torch_state = torch.from_numpy(np.array(read_dataset(group, "torch_cpu"), dtype=np.uint8))
     # Sizes of this Python, NumPy and torch: a state of another size is refused here, on load,
     # rather than when it is put back.
-    legacy = np.random.get_state(legacy=True)  # ("MT19937", keys, pos, has_gauss, cached)
+    mt_state = np.random.get_state(legacy=True)  # ("MT19937", keys, pos, has_gauss, cached)
     sizes = {
         "python_internal": (len(internal), len(random.getstate()[1])),
-        "numpy_global_keys": (keys.size, len(legacy[1]) if isinstance(legacy, tuple) else keys.size),
+        "numpy_global_keys": (keys.size, len(mt_state[1]) if isinstance(mt_state, tuple) else keys.size),
         "torch_cpu": (torch_state.numel(), torch.get_rng_state().numel()),
     }
     for name, (found, expected) in sizes.items():

@@ -31,6 +31,7 @@ from cacto_cli.learning.biased_sampling import (
     value_gradient_scores,
 )
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
+from cacto_cli.learning.retention import apply_retention
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
 from cacto_cli.learning.lr_schedule import learning_rate, lr_factor, set_learning_rate
 from cacto_cli.learning.metrics import MetricsLog
@@ -368,6 +369,7 @@ class Trainer:
         os.replace(next_path, self.run.buffer_path)
         fsync_dir(self.run.path)
         crash_point("saved")
+        apply_retention(self.run.path, self.settings.keep_checkpoints)
         return path
 
     def settle_buffer(self, expected: str) -> None:
