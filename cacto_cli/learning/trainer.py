@@ -31,7 +31,6 @@ from cacto_cli.learning.biased_sampling import (
     value_gradient_scores,
 )
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
-from cacto_cli.learning.retention import apply_retention
 from cacto_cli.learning.compiled_update import CompilationFailed, CompiledUpdate, compile_decision
 from cacto_cli.learning.lr_schedule import learning_rate, lr_factor, set_learning_rate
 from cacto_cli.learning.metrics import MetricsLog
@@ -39,6 +38,7 @@ from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.phase_checks import check_phase_stored
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
+from cacto_cli.learning.retention import apply_retention
 from cacto_cli.learning.rollout import policy_rollout
 from cacto_cli.learning.targets import critic_loss, soft_update, transition_records
 from cacto_cli.problem import OptimalControlProblem
