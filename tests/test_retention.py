@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+import yaml
 from tiny_runs import TINY_TOY
 from typer.testing import CliRunner
 
@@ -14,6 +15,7 @@ from cacto_cli.app import app
 from cacto_cli.learning.checkpoint import list_checkpoints, load_checkpoint
 from cacto_cli.learning.retention import plan_retention, referenced_checkpoints
 from cacto_cli.run_dir import RunDir, run_config_hash
+from cacto_cli.study.spec import load_study
 
 REPO = Path(__file__).resolve().parents[1]
 TOY = str(REPO / "plugins" / "single_integrator_1d.yaml")
@@ -144,3 +146,27 @@ def test_a_bad_keep_checkpoints_setting_exits_2(tmp_path: Path) -> None:
     ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and "training.keep_checkpoints" in result.output
+
+
+def _study(folder: Path, extra: list[str]) -> Path:
+    study = {
+        "base": TOY,
+        "out": str(folder / "out"),
+        "seeds": [0],
+        "set": [*TINY_TOY, *extra],
+        "variants": [{"name": "SL", "set": []}, {"name": "three", "set": ["training.keep_checkpoints=3"]}],
+        "evaluation": {"region": "line", "mesh": 2.5, "checkpoints": "all"},
+    }
+    path = folder / "study.yaml"
+    path.write_text(yaml.safe_dump(study, sort_keys=False))
+    return path
+
+
+def test_a_studys_runs_keep_every_checkpoint_unless_it_says_otherwise(tmp_path: Path) -> None:
+    """A study's learning curves pick among the checkpoints on disk after training: its runs keep
+    them all by default; a study (or variant) that sets keep_checkpoints gets what it asks."""
+    spec = load_study(_study(tmp_path, []))
+    kept = {v.name: v.data["training"]["keep_checkpoints"] for v in spec.variants}
+    assert kept == {"SL": 0, "three": 3}
+    spec = load_study(_study(tmp_path, ["training.keep_checkpoints=2"]))
+    assert {v.data["training"]["keep_checkpoints"] for v in spec.variants} == {2, 3}

@@ -7,8 +7,9 @@
 - 2: ``layout.json`` with ``{"layout_version": 2}``; checkpoints carry the stable hash of
   :mod:`cacto_cli.run_hash`.
 
-An older run is converted in memory when opened and keeps its layout on disk (its config.yaml is
-stored back in it), so that the release that made it can still read it.
+An older run is converted in memory when opened and keeps its layout on disk: no ``layout.json``
+is added and config.yaml is stored back in its layout, so that it keeps accepting the hashes its
+release gave its checkpoints.
 """
 
 from __future__ import annotations

@@ -307,6 +307,17 @@ def _build(check: _Checker, key: str, data: Mapping[str, Any], seed: int) -> Loa
     return build_problem_parts(resolve_settings(trial, source), source)
 
 
+def keep_every_checkpoint(data: dict[str, Any]) -> dict[str, Any]:
+    """A study's learning curves choose among the checkpoints on disk once a run has trained, so its
+    runs keep every checkpoint unless the base (or a ``set``) gives ``training.keep_checkpoints``."""
+    training = data.get("training")
+    if training is not None and not isinstance(training, dict):
+        return data  # refused by the loader with its key
+    if training is not None and "keep_checkpoints" in training:
+        return data
+    return {**data, "training": {**(training or {}), "keep_checkpoints": 0}}
+
+
 def _apply(check: _Checker, key: str, data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
     try:
         return apply_overrides(data, list(overrides))
@@ -360,6 +371,7 @@ def load_study(path: str | os.PathLike[str], out: str | os.PathLike[str] | None 
     base_data = read_yaml(base)
     # The base on its own first, so that an error in it is named by its own file.
     build_problem_parts(resolve_settings(base_data, str(base)), str(base))
+    base_data = keep_every_checkpoint(base_data)
     common_data = _apply(check, "set", base_data, common)
     if common:
         _build(check, "set", common_data, seeds[0])
