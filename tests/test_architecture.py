@@ -263,6 +263,7 @@ LAYERS = {
     "cacto_cli.config": 1,
     "cacto_cli.casadi_torch": 1,
     "cacto_cli.problem": 1,
+    "cacto_cli.migrate": 1,  # earlier shapes converted on load (config, building and run_dir use it)
     # 2: engines: trajectory optimization, networks and their data
     "cacto_cli.to": 2,
     "cacto_cli.learning": 2,
