@@ -81,7 +81,7 @@ nav:
   - Experiment tracking: tracking.md
   - Animated rollouts: animate.md
   - Closed-loop simulation: simulate.md
-  # Pages of other features go here as they land: run-directories.md.
+  - Run directories: run-directories.md
   - Studies and the paper: studies.md
   - Results: results.md
   - Performance: performance.md
