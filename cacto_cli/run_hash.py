@@ -33,6 +33,8 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "acceptable_tol": 0.0001,
         "max_seconds": 60.0,
         "solver_cache_mb": 768,
+        "codegen": "false",
+        "cache_dir": "",
         "fallback": "naive",
         "warm_start_limit": 10.0,
     },

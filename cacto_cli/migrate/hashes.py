@@ -1,9 +1,9 @@
 """The configuration hashes that earlier releases computed, so that their checkpoints still resume.
 
-Release 1 (run directories without ``layout.json``) hashed every stored key except its resumable
-ones, and except a few keys at their defaults; the code before the ``task:`` section hashed the
-same, with the task keys inside ``system:``. The key lists are frozen here: a setting added since
-is left out (a run made then cannot have set it), as is anything a resume may change now.
+Release 1 (run directories without ``layout.json``, up to the code just before it) hashed every
+stored key except its resumable ones, and except a few keys at their defaults; the code before the
+``task:`` section hashed the same, with the task keys inside ``system:``. The key lists are frozen
+here: a setting added since is left out (a run made then cannot have set it).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from cacto_cli.storage import config_hash
 # The framework keys a release-1 config.yaml held, per section.
 RELEASE_1_KEYS: dict[str, tuple[str, ...]] = {
     "to": ("solver", "tol", "max_iter", "print_level", "control_bounds", "linear_solver", "acceptable_tol",
-           "max_seconds", "solver_cache_mb", "fallback", "warm_start_limit"),
+           "max_seconds", "solver_cache_mb", "codegen", "cache_dir", "fallback", "warm_start_limit"),
     "training": ("e_update", "full_horizon_fraction", "biased_sampling", "biased_candidates", "biased_score",
                  "compare_naive", "updates_per_iteration", "max_updates", "batch_size", "buffer_size",
                  "lr_critic", "lr_actor", "lr_schedule", "lr_final", "tau", "td_steps", "monte_carlo", "k_s",
@@ -40,6 +40,7 @@ RELEASE_1_RESUMABLE = (
     ("executor", "chunk"),
     ("to", "max_seconds"),
     ("to", "solver_cache_mb"),
+    ("to", "cache_dir"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
 )
@@ -51,6 +52,7 @@ RELEASE_1_OMITTED_AT = {
     ("training", "lr_schedule"): "constant",
     ("training", "lr_final"): 0.1,
     ("training", "compare_naive"): 0.0,
+    ("to", "codegen"): "false",
 }
 
 
