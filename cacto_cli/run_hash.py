@@ -118,18 +118,26 @@ def baseline_of(section: str, key: str) -> tuple[bool, Any]:
     return True, list(default) if isinstance(default, tuple) else default
 
 
+def at_baseline(section: str, key: str, value: Any) -> bool:
+    """Whether ``section.key`` holds its baseline value (what its absence means)."""
+    known, baseline = baseline_of(section, key)
+    return known and _same(value, baseline)
+
+
+def without_baseline(section: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """``options`` of a framework section less the keys at their baseline."""
+    return {k: copy.deepcopy(v) for k, v in options.items() if not at_baseline(section, k, v)}
+
+
 def hashed_form(resolved: Mapping[str, Any]) -> dict[str, Any]:
     """The part of a resolved configuration that the hash covers."""
     trimmed = copy.deepcopy(dict(resolved))
     for section, key in RESUMABLE_KEYS:
         trimmed.get(section, {}).pop(key, None)
-    for section, options in trimmed.items():
+    for section, options in list(trimmed.items()):
         if section in ("system", "cost") or not isinstance(options, dict):
             continue
-        for key in list(options):
-            known, baseline = baseline_of(section, key)
-            if known and _same(options[key], baseline):
-                del options[key]
+        trimmed[section] = without_baseline(section, options)
     return trimmed
 
 

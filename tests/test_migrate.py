@@ -173,3 +173,27 @@ def test_the_release_run_grid_evals_from_its_cache_and_exports(tmp_path: Path) -
     assert result.exit_code == 0, result.output
     manifest = json.loads((folder / "export" / "0000040" / "actor.casadi.json").read_text())
     assert manifest["config_hash"] == load_checkpoint(folder / "checkpoints" / "0000040.h5").config_hash
+
+
+def test_cache_keys_leave_baseline_to_keys_out_and_find_earlier_entries(tmp_path: Path) -> None:
+    """A TO setting at its baseline is not in today's cache key (so adding one keeps the keys); the
+    key earlier code wrote is looked up only where the keys it lacked are at their baseline."""
+    from cacto_cli.evaluation.cache import cache_key
+    from cacto_cli.evaluation.grid import GridSpec
+    from cacto_cli.migrate.cache_keys import earlier_keys
+
+    run = RunDir.open(copy_release(tmp_path))
+    key = cache_key(run.loaded, GridSpec("line", mesh=2.0), "naive")
+    assert key["to"] == {"tol": 1e-08, "max_iter": 500}  # the rest at their baseline
+    grid_to = {**run_hash.HASH_BASELINE["to"], "tol": 1e-08, "max_iter": 500}
+    grid_to = {k: v for k, v in grid_to.items() if k not in ("solver_cache_mb", "fallback")}
+    forms = earlier_keys(key, grid_to)
+    assert [sorted(form["to"]) for form in forms] == [
+        sorted(grid_to),
+        sorted(set(grid_to) - {"codegen", "cache_dir"}),
+    ]
+    stored = json.loads(next((run.cache_dir / "line").glob("naive-*.json")).read_text())["key"]
+    assert stored == forms[1]  # what the release wrote
+    assert earlier_keys(key, {**grid_to, "codegen": "true"}) == [
+        {**key, "to": {**grid_to, "codegen": "true"}}
+    ]

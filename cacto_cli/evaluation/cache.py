@@ -20,8 +20,9 @@ from cacto_cli.config import LoadedConfig
 from cacto_cli.evaluation.grid import GridSpec, safe_name
 from cacto_cli.evaluation.results import GridResult, grid_record, result_from_record
 from cacto_cli.files import atomic_write_text
-from cacto_cli.migrate.cache_keys import problem_sections
+from cacto_cli.migrate.cache_keys import earlier_keys, problem_sections
 from cacto_cli.progress import log_line
+from cacto_cli.run_hash import without_baseline
 from cacto_cli.settings import section_to_dict
 
 CACHE_FORMAT = 1
@@ -40,13 +41,19 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _grid_to(loaded: LoadedConfig) -> dict[str, Any]:
+    """The ``to`` settings a grid result depends on."""
+    to = _plain(section_to_dict(loaded.settings.to))
+    return {k: v for k, v in to.items() if k not in _NO_EFFECT_ON_GRIDS}
+
+
 def cache_key(
     loaded: LoadedConfig, grid: GridSpec, warm_start: str, actor_digest: str | None = None
 ) -> dict[str, Any]:
     """Everything a grid result depends on, as plain JSON data."""
     spec = loaded.regions[grid.region]
     settings = loaded.settings
-    to = {k: v for k, v in _plain(section_to_dict(settings.to)).items() if k not in _NO_EFFECT_ON_GRIDS}
+    to = without_baseline("to", _grid_to(loaded))
     return {
         "format": CACHE_FORMAT,
         "warm_start": warm_start,
@@ -85,14 +92,16 @@ class GridCache:
         return folder / f"{key['warm_start']}-{safe_name(name)}-{digest}.json"
 
     def read(self, key: Mapping[str, Any], name: str) -> dict[str, Any] | None:
-        """The cached entry if it exists, parses and was made with exactly ``key``."""
-        try:
-            entry = json.loads(self.path(key, name).read_text())
-        except (OSError, ValueError):
-            return None
-        if not isinstance(entry, dict) or entry.get("key") != json.loads(json.dumps(key)):
-            return None
-        return entry
+        """The cached entry if it exists, parses and was made with exactly ``key`` (or the key
+        earlier code gave the same result)."""
+        for candidate in (key, *earlier_keys(key, _grid_to(self.loaded))):
+            try:
+                entry = json.loads(self.path(candidate, name).read_text())
+            except (OSError, ValueError):
+                continue
+            if isinstance(entry, dict) and entry.get("key") == json.loads(json.dumps(candidate)):
+                return entry
+        return None
 
     def write(self, key: Mapping[str, Any], name: str, result: GridResult, extra: Mapping[str, Any]) -> None:
         """Store a grid result atomically; a run directory that cannot be written only loses the cache."""
