@@ -65,6 +65,7 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "prioritized_epsilon": 1e-06,
         "checkpoint_every": 5000,
         "keep_checkpoints": 5,
+        "tracking": "auto",
         "device": "cpu",
         "compile": "auto",
         "seed": 0,
