@@ -170,7 +170,7 @@ def atomic_text_file(path: str | os.PathLike[str]) -> Iterator[io.StringIO]:
 # For crash-consistency tests: CACTO_CRASH_AT=<point>[:<n>] kills the process with SIGKILL (no
 # clean-up, as a power cut or the OOM killer would) the n-th time (default: the first) a write
 # reaches that point. Points: "write <file name>" (its data written, not yet renamed), and the
-# steps of a training save: "buffer", "between", "rename", "saved" (see Trainer.save).
+# steps of a training save: "buffer", "between", "rename", "saved" (see learning/persistence.py).
 _CRASH_COUNTS: dict[str, int] = {}
 
 

@@ -17,7 +17,7 @@ import torch
 
 from cacto_cli.config import load_config
 from cacto_cli.learning.networks import Critic
-from cacto_cli.learning.trainer import actor_q_values
+from cacto_cli.learning.update_rule import actor_q_values
 from cacto_cli.problem import OptimalControlProblem
 
 REPO = Path(__file__).resolve().parents[1]

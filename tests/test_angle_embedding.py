@@ -20,6 +20,7 @@ from torch.nn import functional
 from cacto_cli.config import load_config, read_yaml, resolve_config
 from cacto_cli.contracts import PluginContractError, validate_system
 from cacto_cli.learning.checkpoint import checkpoint_path, load_checkpoint, save_checkpoint
+from cacto_cli.learning.loop import TrainingLoop
 from cacto_cli.learning.networks import (
     CRITIC_KINDS,
     LEAKY_SLOPE,
@@ -31,7 +32,6 @@ from cacto_cli.learning.networks import (
     value_and_state_gradient,
 )
 from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.trainer import Trainer
 from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states, read_json_attr
 
@@ -198,14 +198,14 @@ def test_spec_round_trip_keeps_the_embedding() -> None:
 # --- networks.embed_angles -----------------------------------------------------------------------
 
 
-def car_trainer(tmp_path: Path, embed: bool) -> Trainer:
+def car_trainer(tmp_path: Path, embed: bool) -> TrainingLoop:
     overrides = [
         f"networks.embed_angles={str(embed).lower()}",
         "networks.critic_hidden=[16, 16]",
         "networks.actor_hidden=[16, 16]",
     ]
     loaded = load_config(DUBINS, overrides)
-    return Trainer(RunDir.create(tmp_path, loaded.settings, loaded), Reporter(quiet=True), seed=4)
+    return TrainingLoop(RunDir.create(tmp_path, loaded.settings, loaded), Reporter(quiet=True), seed=4)
 
 
 def test_embed_angles_defaults_to_true() -> None:
@@ -214,7 +214,7 @@ def test_embed_angles_defaults_to_true() -> None:
 
 def test_embed_angles_builds_networks_with_sin_cos_inputs(tmp_path: Path) -> None:
     trainer = car_trainer(tmp_path, embed=True)
-    for network in (trainer.critic, trainer.target_critic, trainer.actor):
+    for network in (trainer.state.critic, trainer.state.target_critic, trainer.state.actor):
         assert network.normalization.angle_indices == (THETA,)
         assert network.linears[0].in_features == 5 + 1 + 1
 
@@ -238,7 +238,7 @@ def _raw_input_forward(network: Critic | Actor, x_aug: torch.Tensor) -> torch.Te
 def test_embed_angles_false_is_the_raw_normalized_input_exactly(tmp_path: Path) -> None:
     trainer = car_trainer(tmp_path, embed=False)
     x_aug = torch.from_numpy(car_states(64, theta_turns=20.0)).float()
-    for network in (trainer.critic, trainer.actor):
+    for network in (trainer.state.critic, trainer.state.actor):
         assert network.normalization.angle_indices == ()
         assert network.linears[0].in_features == 6
         assert "angle_indices" not in network.spec()

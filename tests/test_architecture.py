@@ -216,7 +216,9 @@ LAYERS = {
     # 3: the run directory
     "cacto_cli.run_dir": 3,
     # 4: use cases: training, evaluation, export
-    "cacto_cli.learning.trainer": 4,
+    "cacto_cli.learning.loop": 4,
+    "cacto_cli.learning.persistence": 4,
+    "cacto_cli.learning.start": 4,
     "cacto_cli.testing": 4,
     "cacto_cli.evaluation": 4,
     "cacto_cli.export": 4,

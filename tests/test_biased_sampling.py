@@ -26,10 +26,10 @@ from cacto_cli.learning.biased_sampling import (
     value_gradient_scores,
 )
 from cacto_cli.learning.checkpoint import load_checkpoint
+from cacto_cli.learning.loop import TrainingLoop
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.trainer import Trainer
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir, run_config_hash
 from cacto_cli.storage import config_hash
@@ -57,12 +57,12 @@ class RecordingPool:
         ]
 
 
-def toy_trainer(tmp_path: Path, overrides: list[str], seed: int = 7) -> Trainer:
+def toy_trainer(tmp_path: Path, overrides: list[str], seed: int = 7) -> TrainingLoop:
     loaded = load_config(TOY, [*TINY_TOY, "training.e_update=40", f"training.seed={seed}", *overrides])
-    return Trainer(RunDir.create(tmp_path / "run", loaded.settings, loaded), QUIET)
+    return TrainingLoop(RunDir.create(tmp_path / "run", loaded.settings, loaded), QUIET)
 
 
-def uniform_phase_draws(rng: np.random.Generator, trainer: Trainer) -> tuple[np.ndarray, np.ndarray]:
+def uniform_phase_draws(rng: np.random.Generator, trainer: TrainingLoop) -> tuple[np.ndarray, np.ndarray]:
     """What a TO phase drew before biased sampling existed, written out draw by draw."""
     system, count = trainer.loaded.system, trainer.settings.e_update
     x_init = rng.uniform(system.sampling_low, system.sampling_high, size=(count, system.n))
@@ -71,8 +71,8 @@ def uniform_phase_draws(rng: np.random.Generator, trainer: Trainer) -> tuple[np.
     return x_init, t0_steps
 
 
-def phase_tasks(trainer: Trainer, iteration: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    trainer.counters.iteration = iteration
+def phase_tasks(trainer: TrainingLoop, iteration: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    trainer.state.counters.iteration = iteration
     pool = RecordingPool()
     row = trainer.run_to_phase(pool)  # type: ignore[arg-type]
     x_init = np.array([task.x_init for task in pool.tasks])
@@ -93,7 +93,7 @@ def test_off_draws_exactly_the_uniform_sequence(tmp_path: Path, overrides: list[
     assert np.array_equal(x_init.reshape(expected_x.shape), expected_x)
     assert np.array_equal(t0_steps, expected_t0)
     # Not one extra random number: the generator stands where the explicit sequence left it.
-    assert trainer.rng.bit_generator.state == explicit.bit_generator.state
+    assert trainer.state.rng.bit_generator.state == explicit.bit_generator.state
     assert not any(key.startswith("biased") for key in row)
 
 

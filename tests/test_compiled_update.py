@@ -27,12 +27,13 @@ from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.learning import compiled_update as compiled_module
-from cacto_cli.learning import trainer as trainer_module
+from cacto_cli.learning import loop as loop_module
 from cacto_cli.learning.checkpoint import load_checkpoint
 from cacto_cli.learning.compiled_update import compile_decision
+from cacto_cli.learning.loop import TrainingLoop
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.trainer import Trainer
+from cacto_cli.learning.schedules import schedule_learning_rates
 from cacto_cli.run_dir import RunDir
 
 TOY = Path("plugins/single_integrator_1d.yaml")
@@ -53,13 +54,13 @@ def recording_reporter() -> tuple[Reporter, io.StringIO]:
     return Reporter(console=Console(file=text, width=200, force_terminal=False)), text
 
 
-def new_trainer(loaded: LoadedConfig, path: Path, seed: int, reporter: Reporter) -> Trainer:
+def new_trainer(loaded: LoadedConfig, path: Path, seed: int, reporter: Reporter) -> TrainingLoop:
     """A trainer on a new run directory at ``path``."""
-    return Trainer(RunDir.create(path, loaded.settings, loaded), reporter, seed=seed)
+    return TrainingLoop(RunDir.create(path, loaded.settings, loaded), reporter, seed=seed)
 
 
 def random_batches(
-    trainer: Trainer, count: int, seed: int
+    trainer: TrainingLoop, count: int, seed: int
 ) -> list[tuple[dict[str, torch.Tensor], torch.Tensor]]:
     """Batches shaped like the replay buffer's (float32 states, bool flags) with prioritized weights."""
     rng = np.random.default_rng(seed)
@@ -94,12 +95,12 @@ def relative_deviation(a: torch.Tensor, b: torch.Tensor) -> float:
 def test_compiled_update_agrees_with_the_eager_update_over_30_steps(tmp_path: Path) -> None:
     eager = new_trainer(load_config(TOY, EAGER), tmp_path / "eager", 4, QUIET)
     compiled = new_trainer(load_config(TOY, COMPILED), tmp_path / "compiled", 4, QUIET)
-    assert eager.compiled_update is None and compiled.compiled_update is not None
+    assert eager.update.compiled is None and compiled.update.compiled is not None
     for a, b in zip(eager.critic.parameters(), compiled.critic.parameters(), strict=True):
         assert torch.equal(a, b)  # the same seed: the same starting point
     for step, (batch, weights) in enumerate(random_batches(eager, 30, seed=8)):
-        stats_e, td_e = eager.network_update(batch, weights)
-        stats_c, td_c = compiled.network_update(batch, weights)
+        stats_e, td_e = eager.update(batch, weights)
+        stats_c, td_c = compiled.update(batch, weights)
         for name in ("value_loss", "gradient_loss", "actor_loss"):
             e, c = getattr(stats_e, name), getattr(stats_c, name)
             assert c == pytest.approx(e, rel=1e-5, abs=1e-7), (step, name)
@@ -127,16 +128,18 @@ def test_a_cosine_schedule_runs_on_one_compiled_graph_and_agrees_with_eager(tmp_
         for step, (batch, weights) in enumerate(random_batches(eager, 30, seed=8)):
             expected_lr = 5e-4 * (0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * step / 30)))
             for trainer in (eager, compiled):
-                trainer.counters.updates = step  # what run_updates counts before this update
-                trainer.schedule_learning_rates()
-                assert trainer.critic_optimizer.param_groups[0]["lr"] == pytest.approx(expected_lr, rel=1e-12)
-            stats_e, td_e = eager.network_update(batch, weights)
-            stats_c, td_c = compiled.network_update(batch, weights)
+                trainer.state.counters.updates = step  # what run_updates counts before this update
+                schedule_learning_rates(trainer.state, trainer.settings)
+                assert trainer.state.critic_optimizer.param_groups[0]["lr"] == pytest.approx(
+                    expected_lr, rel=1e-12
+                )
+            stats_e, td_e = eager.update(batch, weights)
+            stats_c, td_c = compiled.update(batch, weights)
             for name in ("value_loss", "gradient_loss", "actor_loss"):
                 assert getattr(stats_c, name) == pytest.approx(getattr(stats_e, name), rel=1e-5, abs=1e-7)
             assert relative_deviation(td_e, td_c) < 1e-5, step
     assert torch._dynamo.utils.counters["stats"]["unique_graphs"] - graphs_before == 1
-    assert compiled.compiled_update is not None  # no fallback to the eager update on the way
+    assert compiled.update.compiled is not None  # no fallback to the eager update on the way
     for name in ("actor", "critic", "target_critic"):
         state_e, state_c = getattr(eager, name).state_dict(), getattr(compiled, name).state_dict()
         for key in state_e:
@@ -173,15 +176,15 @@ def test_compiled_run_resumes_bit_identically(
     assert "compiling the network update" in lines and "network update compiled in" in lines
     # A second run stopped after iteration 1 and resumed; its directory as it was right after the
     # periodic checkpoint at update 30 (inside iteration 2) is kept, as a kill there would leave it.
-    real_save = trainer_module.Trainer.save
+    real_save = loop_module.TrainingLoop.save
 
-    def save_and_snapshot(self: Trainer) -> Path:
+    def save_and_snapshot(self: TrainingLoop) -> Path:
         path = real_save(self)
-        if self.counters.updates == 30 and not killed.exists():
+        if self.state.counters.updates == 30 and not killed.exists():
             shutil.copytree(self.run.path, killed)
         return path
 
-    monkeypatch.setattr(trainer_module.Trainer, "save", save_and_snapshot)
+    monkeypatch.setattr(loop_module.TrainingLoop, "save", save_and_snapshot)
     first = start_training(TOY, split, seed=6, overrides=options, iterations=1, reporter=QUIET)
     assert first.updates == 15
     assert start_training(None, resume=split, reporter=QUIET).updates == 40
@@ -240,7 +243,7 @@ def test_auto_without_a_compiler_or_on_cuda_runs_eager(
     trainer = new_trainer(
         load_config(TOY, [*TINY_TOY, "training.compile=auto"]), tmp_path / "run", 0, reporter
     )
-    assert trainer.compiled_update is None
+    assert trainer.update.compiled is None
     assert (
         "training.compile: auto, off: no C++ compiler found (test); the eager update runs"
         in printed.getvalue()
@@ -258,7 +261,7 @@ def test_untranslatable_dynamics_keep_the_eager_update(
     patched = dataclasses.replace(loaded, system=dataclasses.replace(loaded.system, dynamics=dynamics))
     reporter, printed = recording_reporter()
     trainer = new_trainer(patched, tmp_path / "run", 0, reporter)
-    assert trainer.compiled_update is None
+    assert trainer.update.compiled is None
     assert "training.compile: the eager update runs" in printed.getvalue()
     assert "OP_CALL" in trainer.problem.untranslated["dynamics"]
 
@@ -284,13 +287,13 @@ def test_a_failed_compilation_falls_back_to_the_eager_update(
     def broken(*_args: object) -> None:
         raise RuntimeError("C++ compile error\nmore detail")
 
-    assert trainer.compiled_update is not None
-    trainer.compiled_update._function = broken
+    assert trainer.update.compiled is not None
+    trainer.update.compiled._function = broken
     for batch, weights in random_batches(trainer, 3, seed=9):
-        stats, td = trainer.network_update(batch, weights)
-        expected, expected_td = reference.network_update(batch, weights)
+        stats, td = trainer.update(batch, weights)
+        expected, expected_td = reference.update(batch, weights)
         assert stats == expected and torch.equal(td, expected_td)
-    assert trainer.compiled_update is None
+    assert trainer.update.compiled is None
     lines = [line for line in printed.getvalue().splitlines() if "compilation failed" in line]
     assert lines == [
         "training.compile: compilation failed (RuntimeError: C++ compile error); the eager update runs"

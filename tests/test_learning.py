@@ -9,13 +9,9 @@ import torch
 
 from cacto_cli.contracts import Cost, System
 from cacto_cli.learning.networks import Actor, Critic, value_and_state_gradient
+from cacto_cli.learning.schedules import updates_for_iteration
 from cacto_cli.learning.targets import critic_loss
-from cacto_cli.learning.trainer import (
-    actor_q_values,
-    actor_regularization,
-    add_regularization_gradient,
-    updates_for_iteration,
-)
+from cacto_cli.learning.update_rule import actor_q_values, actor_regularization, regularized_gradients
 from cacto_cli.problem import OptimalControlProblem
 
 
@@ -160,8 +156,7 @@ def test_closed_form_regularization_gradient_equals_autograd() -> None:
     torch.manual_seed(1)
     actor = Actor(2, 1, [1.0, 1.0], 1.0, hidden=(8, 8))
     expected = torch.autograd.grad(actor_regularization(actor, 0.3, 0.05), list(actor.parameters()))
-    for parameter in actor.parameters():
-        parameter.grad = torch.zeros_like(parameter)
-    add_regularization_gradient(actor, 0.3, 0.05)
-    for parameter, grad in zip(actor.parameters(), expected, strict=True):
-        assert torch.allclose(parameter.grad, grad, atol=1e-7)
+    parameters = list(actor.parameters())
+    closed_form = regularized_gradients(parameters, [torch.zeros_like(p) for p in parameters], 0.3, 0.05)
+    for got, grad in zip(closed_form, expected, strict=True):
+        assert torch.allclose(got, grad, atol=1e-7)

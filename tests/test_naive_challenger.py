@@ -20,9 +20,9 @@ from train_rejections import assert_resume_refuses, assert_train_refuses
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
 from cacto_cli.learning.checkpoint import load_checkpoint
+from cacto_cli.learning.loop import TrainingLoop
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
-from cacto_cli.learning.trainer import Trainer
 from cacto_cli.run_dir import RunDir, run_config_hash
 from cacto_cli.storage import config_hash
 from cacto_cli.to.engine import SolveResult
@@ -55,12 +55,12 @@ class ScriptedPool:
         ]
 
 
-def toy_trainer(tmp_path: Path, overrides: list[str]) -> Trainer:
+def toy_trainer(tmp_path: Path, overrides: list[str]) -> TrainingLoop:
     loaded = load_config(TOY, [*TINY_TOY, "training.e_update=4", "training.seed=3", *overrides])
-    return Trainer(RunDir.create(tmp_path / "run", loaded.settings, loaded), QUIET)
+    return TrainingLoop(RunDir.create(tmp_path / "run", loaded.settings, loaded), QUIET)
 
 
-def toy_solve(trainer: Trainer) -> SolveResult:
+def toy_solve(trainer: TrainingLoop) -> SolveResult:
     """One real solve of the toy problem (the arrays the scripted results carry)."""
     system = trainer.loaded.system
     with TOPool(trainer.loaded.problem_spec, 1, progress="off") as pool:
@@ -69,8 +69,8 @@ def toy_solve(trainer: Trainer) -> SolveResult:
     return result
 
 
-def phase(trainer: Trainer, pool: ScriptedPool, iteration: int = 1) -> dict[str, Any]:
-    trainer.counters.iteration = iteration
+def phase(trainer: TrainingLoop, pool: ScriptedPool, iteration: int = 1) -> dict[str, Any]:
+    trainer.state.counters.iteration = iteration
     return trainer.run_to_phase(pool)  # type: ignore[arg-type]
 
 
@@ -92,9 +92,9 @@ def test_the_lower_cost_solution_is_kept_and_a_failed_one_is_replaced(tmp_path: 
     # Stored: 2 (naive), 1 (policy), 7 (naive, the policy's failed), 3 (policy's fallback).
     assert row["mean_to_cost"] == pytest.approx(np.mean([2.0, 1.0, 7.0, 3.0]))
     assert row["to_failures_iteration"] == 0
-    assert trainer.buffer.size == 4 * (template.horizon + 1)
-    assert trainer.counters.to_episodes == 4  # problems, not solves
-    assert trainer.counters.to_timeouts == 2  # both calls' timeouts count
+    assert trainer.state.buffer.size == 4 * (template.horizon + 1)
+    assert trainer.state.counters.to_episodes == 4  # problems, not solves
+    assert trainer.state.counters.to_timeouts == 2  # both calls' timeouts count
 
 
 @pytest.mark.parametrize(("share", "expected"), [(0.5, [1, 3, 5, 7]), (0.25, [3, 7]), (0.3, [3, 6])])

@@ -23,7 +23,7 @@ from cacto_cli.app import app
 from cacto_cli.config import MAX_DEPTH, dump_config, read_yaml
 from cacto_cli.errors import UserInputError, brief
 from cacto_cli.files import DirectoryLock, LockHeld, atomic_write_text
-from cacto_cli.learning import trainer as trainer_module
+from cacto_cli.learning import loop as loop_module
 from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.run_dir import LOCK_FILE, RunDir
 
@@ -401,7 +401,7 @@ def test_os_errors_during_a_command_are_one_line(tmp_path: Path, monkeypatch: py
     def refuse(*_args: object, **_kwargs: object) -> None:
         raise PermissionError(13, "Permission denied", str(tmp_path / "x"))
 
-    monkeypatch.setattr(trainer_module, "train", refuse)
+    monkeypatch.setattr(loop_module, "train", refuse)
     run = tmp_path / "run"
     line = one_line_exit_2(["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)], ("run directory:",))
     assert line == f"error: {tmp_path / 'x'}: Permission denied"
@@ -416,7 +416,7 @@ def test_a_run_that_fails_before_its_first_checkpoint_leaves_nothing(
     def fail(*_args: object, **_kwargs: object) -> None:
         raise InternalFailure("the TO workers could not start")
 
-    monkeypatch.setattr(trainer_module, "train", fail)
+    monkeypatch.setattr(loop_module, "train", fail)
     run = tmp_path / "run"
     result = CliRunner().invoke(app, ["train", TOY, "--run-dir", str(run), *set_options(TINY_TOY)])
     assert result.exit_code == 1

@@ -182,7 +182,7 @@ def test_the_study_writes_the_summary_table_and_the_figure(tiny_study: dict[str,
 def test_a_second_invocation_trains_and_solves_nothing(
     tiny_study: dict[str, Any], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import cacto_cli.learning.trainer as trainer
+    import cacto_cli.learning.loop as trainer
     import cacto_cli.to.runner as runner
 
     def refuse(*_args: Any, **_kwargs: Any) -> None:
@@ -284,7 +284,7 @@ def test_dry_run_lists_the_runs_and_writes_nothing(tmp_path: Path) -> None:
 def test_no_train_reports_an_unfinished_run_and_trains_nothing(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import cacto_cli.learning.trainer as trainer
+    import cacto_cli.learning.loop as trainer
 
     def refuse(*_args: Any, **_kwargs: Any) -> None:
         raise AssertionError("--no-train trained a run")

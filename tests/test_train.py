@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.errors import InternalFailure
-from cacto_cli.learning import trainer as trainer_module
+from cacto_cli.learning import updates as updates_module
 from cacto_cli.learning.checkpoint import list_checkpoints, load_checkpoint
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.reporting import Reporter
@@ -152,7 +152,7 @@ def test_resume_without_checkpoint_is_bad_input(tmp_path: Path) -> None:
 def test_non_finite_loss_stops_with_message_and_keeps_checkpoint(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real = trainer_module.update_step
+    real = updates_module.update_step
     calls = {"n": 0}
 
     def poisoned(*args, **kwargs):
@@ -162,7 +162,7 @@ def test_non_finite_loss_stops_with_message_and_keeps_checkpoint(
             stats.value_loss = float("nan")
         return stats, td
 
-    monkeypatch.setattr(trainer_module, "update_step", poisoned)
+    monkeypatch.setattr(updates_module, "update_step", poisoned)
     run = tmp_path / "run"
     with pytest.raises(InternalFailure, match="non-finite loss at update 22"):
         start_training(Path(TOY), run, seed=0, overrides=TINY, reporter=QUIET)

@@ -17,8 +17,8 @@ from cacto_cli.settings import RESUMABLE_KEYS, check_workers, resolve_workers
 from cacto_cli.to.executor import check_executor
 
 if TYPE_CHECKING:
+    from cacto_cli.learning.loop import TrainOutcome
     from cacto_cli.learning.reporting import Reporter
-    from cacto_cli.learning.trainer import TrainOutcome
 
 RESUME_OVERRIDABLE = {f"{section}.{key}" for section, key in RESUMABLE_KEYS}
 
@@ -35,10 +35,12 @@ def start_training(
 ) -> TrainOutcome:
     """Create (or reopen) the run directory and train; the plain function behind ``cacto train``."""
     # torch and the trainer load only when training actually starts (not for other commands).
+    from cacto_cli.learning import loop
     from cacto_cli.learning.compiled_update import compile_decision
     from cacto_cli.learning.replay_buffer import check_buffer_fits
     from cacto_cli.learning.reporting import Reporter
-    from cacto_cli.learning.trainer import select_device, train
+    from cacto_cli.learning.start import start_or_resume
+    from cacto_cli.learning.state import select_device
 
     overrides = overrides or []
     reporter = reporter or Reporter()
@@ -61,17 +63,12 @@ def start_training(
         check_executor(settings.executor, str(run.config_path))
         # Refused before the stored config is rewritten: cuda without a GPU, compile without a compiler.
         compile_decision(settings.training.compile, select_device(settings.training.device))
-        run.lock("cacto train --resume")  # one writer per run: before anything is written
-        try:
-            run.check_writable()
-            if overrides:
-                # Record the new value (these keys are left out of the hash a checkpoint must match).
-                run.write_config(settings)
-            n_workers = resolve_workers(run.settings.executor, workers)
-            reporter.line(f"run directory: {run.path}")
-            return train(run, n_workers, True, iterations, reporter)
-        finally:
-            run.release()
+        with start_or_resume(
+            run.path, settings, existing=True, writer="cacto train --resume", reporter=reporter
+        ) as started:
+            n_workers = resolve_workers(started.run.settings.executor, workers)
+            reporter.line(f"run directory: {started.run.path}")
+            return loop.train(started.run, n_workers, started.resume, iterations, reporter)
     else:
         if config is None:
             raise UserInputError(
@@ -98,23 +95,13 @@ def start_training(
         compile_decision(settings.training.compile, select_device(settings.training.device))
         n_workers = resolve_workers(settings.executor, workers)
         try:
-            run = RunDir.create(target, settings, loaded)  # takes the run's lock
+            with start_or_resume(target, settings, loaded=loaded, existing=False) as started:
+                reporter.line(f"run directory: {started.run.path}")
+                return loop.train(started.run, n_workers, False, iterations, reporter)
         except RunDirExistsError as exc:
             raise UserInputError(
                 f"{exc}; pass --resume {target} to continue it or choose another --run-dir"
             ) from None
-        reporter.line(f"run directory: {run.path}")
-        try:
-            run.check_writable()
-            return train(run, n_workers, False, iterations, reporter)
-        except BaseException:
-            # A run that failed before its first checkpoint leaves nothing behind (it would only
-            # block the next attempt with "exists and is not empty").
-            if not run.checkpoints():
-                run.remove()
-            raise
-        finally:
-            run.release()
 
 
 @app.command("train")

@@ -1,10 +1,10 @@
 """The whole network update as one ``torch.compile`` graph (``training.compile``).
 
-One call does what :func:`cacto_cli.learning.trainer.update_step` does eagerly: the critic loss with
-the Sobolev double backward, the critic's Adam step, the actor loss Q = l(x, π) + V(f(x, π), t + dt)
-through the plugin's dynamics and cost translated to torch ops (``casadi_torch``) and through the
-updated critic, the actor's Adam step with the L1/L2 gradient, and the soft target update. The
-networks' own ``forward`` methods are traced, so the graph follows whatever they compute.
+The compiled function is :func:`cacto_cli.learning.update_rule.update_rule`, the rule the eager
+update runs, with two parts of its own: the actor's loss goes through the plugin's dynamics and cost
+translated to torch ops (``casadi_torch``, :func:`translated_transition`), and both Adam steps are
+written out (:func:`_adam_step`) so that they land in the graph. The networks' own ``forward``
+methods are traced, so the graph follows whatever they compute.
 
 Both Adam steps read and write the optimizers' own state tensors (``exp_avg``, ``exp_avg_sq``,
 ``step``) with the optimizers' hyperparameters (the learning rates read at each call, as tensors, so
@@ -31,7 +31,8 @@ import torch
 from cacto_cli.casadi_torch import TorchFunction
 from cacto_cli.errors import UserInputError
 from cacto_cli.learning.networks import Actor, Critic
-from cacto_cli.learning.targets import RECORD_FIELDS, critic_loss, soft_update
+from cacto_cli.learning.targets import RECORD_FIELDS
+from cacto_cli.learning.update_rule import Networks, Transition, UpdateSettings, update_rule
 
 __all__ = [
     "CompilationFailed",
@@ -40,7 +41,7 @@ __all__ = [
     "compile_decision",
     "find_cpp_compiler",
     "initialize_adam_state",
-    "translated_q_values",
+    "translated_transition",
 ]
 
 CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"
@@ -121,27 +122,20 @@ def compile_decision(setting: str, device: torch.device) -> tuple[bool, str]:
     return True, f"training.compile: auto, on: {description} found, the network update is compiled"
 
 
-def translated_q_values(
-    actor: Actor,
-    critic: Critic,
-    dynamics: TorchFunction,
-    running_cost: TorchFunction,
-    dt: float,
-    states: torch.Tensor,
-) -> torch.Tensor:
-    """Q(x̃, π(x̃)) = l(x, a) + V(f(x, a), t + dt) with f and l as torch ops, differentiable w.r.t. a.
+def translated_transition(dynamics: TorchFunction, running_cost: TorchFunction) -> Transition:
+    """(x, a) -> (f(x, a), l(x, a)) with f and l as torch ops, differentiable w.r.t. a.
 
-    f and l run in float64, like their CasADi originals; the results enter the critic in its dtype.
+    f and l run in float64, like their CasADi originals; the results come back in x's dtype.
     """
-    n = critic.n_state
-    actions = actor(states)
-    x = states[:, :n].double()
-    a = actions.double()
-    (x_next,) = dynamics(x, a)
-    (cost,) = running_cost(x, a)
-    x_next = x_next.reshape(states.shape[0], n).to(states.dtype)
-    t_next = states[:, n:] + dt
-    return cost.reshape(-1).to(states.dtype) + critic(torch.cat([x_next, t_next], dim=1))
+
+    def transition(x: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x64 = x.double()
+        a64 = actions.double()
+        (x_next,) = dynamics(x64, a64)
+        (cost,) = running_cost(x64, a64)
+        return x_next.reshape(x.shape[0], x.shape[1]).to(x.dtype), cost.reshape(-1).to(x.dtype)
+
+    return transition
 
 
 def initialize_adam_state(optimizer: torch.optim.Optimizer) -> None:
@@ -172,7 +166,7 @@ def _adam_settings(optimizer: torch.optim.Optimizer) -> tuple[float, float, floa
 
 def _adam_step(
     parameters: Sequence[torch.Tensor],
-    gradients: list[torch.Tensor] | tuple[torch.Tensor, ...],
+    gradients: Sequence[torch.Tensor],
     state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
     lr: torch.Tensor,
     settings: tuple[float, float, float],
@@ -195,7 +189,7 @@ def _adam_step(
 class CompiledUpdate:
     """The network update of one run as a compiled function: ``update(batch, weights)``.
 
-    Returns the same (value loss, gradient loss, actor loss) and TD errors as ``update_step``.
+    Returns the same (value loss, gradient loss, actor loss) and TD errors as the eager update.
     ``notice`` receives one line when compilation starts and one when it is done.
     """
 
@@ -209,20 +203,15 @@ class CompiledUpdate:
         dynamics: TorchFunction,
         running_cost: TorchFunction,
         dt: float,
+        settings: UpdateSettings,
         *,
-        k_s: float,
-        tau: float,
-        reg_l1: float = 0.0,
-        reg_l2: float = 0.0,
         notice: Callable[[str], None] | None = None,
     ) -> None:
-        self.actor, self.critic, self.target_critic = actor, critic, target_critic
+        self.networks = Networks(actor, critic, target_critic)
         self.actor_optimizer, self.critic_optimizer = actor_optimizer, critic_optimizer
-        self.dynamics, self.running_cost, self.dt = dynamics, running_cost, float(dt)
-        self.k_s = float(k_s)
-        self.tau = float(tau)
-        self.reg_l1 = float(reg_l1)
-        self.reg_l2 = float(reg_l2)
+        self.transition = translated_transition(dynamics, running_cost)
+        self.dt = float(dt)
+        self.settings = settings
         self.actor_adam = _adam_settings(actor_optimizer)
         self.critic_adam = _adam_settings(critic_optimizer)
         self.notice = notice or (lambda _line: None)
@@ -299,27 +288,15 @@ class CompiledUpdate:
         actor_state: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
         learning_rates: torch.Tensor,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        batch = dict(zip(RECORD_FIELDS, fields, strict=True))
-        critic_parameters = list(self.critic.parameters())
-        actor_parameters = list(self.actor.parameters())
-        loss = critic_loss(self.critic, self.target_critic, batch, self.k_s, weights)
-        critic_gradients = torch.autograd.grad(loss.total, critic_parameters)
-        with torch.no_grad():
-            _adam_step(critic_parameters, critic_gradients, critic_state, learning_rates[0], self.critic_adam)
+        """The traced function: :func:`update_rule` with the written-out Adam steps."""
 
-        non_terminal = (~batch["terminal"]).to(batch["state"].dtype)
-        q_values = translated_q_values(
-            self.actor, self.critic, self.dynamics, self.running_cost, self.dt, batch["state"]
+        def step_critic(parameters: Sequence[torch.Tensor], gradients: Sequence[torch.Tensor]) -> None:
+            _adam_step(parameters, gradients, critic_state, learning_rates[0], self.critic_adam)
+
+        def step_actor(parameters: Sequence[torch.Tensor], gradients: Sequence[torch.Tensor]) -> None:
+            _adam_step(parameters, gradients, actor_state, learning_rates[1], self.actor_adam)
+
+        batch = dict(zip(RECORD_FIELDS, fields, strict=True))
+        return update_rule(
+            batch, weights, self.networks, self.transition, self.dt, self.settings, step_critic, step_actor
         )
-        q_loss = (q_values * non_terminal).sum() / non_terminal.sum().clamp(min=1.0)
-        actor_gradients = list(torch.autograd.grad(q_loss, actor_parameters))
-        with torch.no_grad():
-            if self.reg_l1 or self.reg_l2:
-                actor_gradients = [
-                    g + self.reg_l1 * torch.sign(p) + (2.0 * self.reg_l2) * p
-                    for p, g in zip(actor_parameters, actor_gradients, strict=True)
-                ]
-            _adam_step(actor_parameters, actor_gradients, actor_state, learning_rates[1], self.actor_adam)
-            soft_update(self.target_critic, self.critic, self.tau)
-        losses = torch.stack([loss.value_loss, loss.gradient_loss, q_loss]).detach()
-        return losses, loss.td_errors

@@ -5,9 +5,16 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from cacto_cli.files import atomic_write_text
+
+
+class MetricsSink(Protocol):
+    """Receives every metrics row the training loop writes to ``metrics.jsonl`` (after the row and
+    its checkpoint are on disk), e.g. to forward it to an experiment tracker."""
+
+    def __call__(self, row: dict[str, Any]) -> None: ...
 
 
 class MetricsLog:

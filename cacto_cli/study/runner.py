@@ -180,7 +180,7 @@ def _train_and_evaluate(
 def _check_training_possible(spec: StudySpec, plans: Sequence[PlannedRun], selected: Sequence[str]) -> None:
     """cuda without a GPU or compile: true without a compiler, refused before any run starts."""
     from cacto_cli.learning.compiled_update import compile_decision
-    from cacto_cli.learning.trainer import select_device
+    from cacto_cli.learning.state import select_device
 
     seen: set[tuple[str, str]] = set()
     for planned in plans:

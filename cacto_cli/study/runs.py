@@ -15,14 +15,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from cacto_cli.errors import UserInputError
-from cacto_cli.learning.metrics import MetricsLog
 from cacto_cli.run_dir import RunDir, run_config_hash
 from cacto_cli.settings import Settings, resolve_workers
 from cacto_cli.study.spec import StudySpec, Variant
 
 if TYPE_CHECKING:
+    from cacto_cli.learning.loop import TrainOutcome
     from cacto_cli.learning.reporting import Reporter
-    from cacto_cli.learning.trainer import TrainOutcome
 
 NEW, UNSTARTED, PARTIAL, FINISHED = "new", "unstarted", "partial", "finished"
 
@@ -106,20 +105,10 @@ def plan_runs(spec: StudySpec, variants: Sequence[Variant] | None = None) -> lis
 
 def train_run(planned: PlannedRun, workers: int | None, reporter: Reporter) -> TrainOutcome:
     """Train a planned run that is not finished: create it, start it again, or resume it."""
-    from cacto_cli.learning.trainer import train
+    from cacto_cli.learning.loop import train
+    from cacto_cli.learning.start import start_or_resume
 
-    if planned.state == NEW:
-        run = RunDir.create(planned.path, planned.settings)  # takes the run's lock
-    else:
-        run = RunDir.open(planned.path)
-        run.lock("cacto study")  # one writer per run, as for cacto train --resume
-    try:
-        if planned.state != NEW:
-            if run.resolved != planned.settings.to_dict():
-                run.write_config(planned.settings)  # only keys a resume may change differ (checked above)
-            if planned.state == UNSTARTED:
-                MetricsLog(run.metrics_path).truncate_after(0, 0)  # nothing of a run without a checkpoint
-        count = resolve_workers(run.settings.executor, workers)
-        return train(run, count, planned.state == PARTIAL, None, reporter)
-    finally:
-        run.release()
+    # Only keys a resume may change differ from the stored configuration (checked by plan_run).
+    with start_or_resume(planned.path, planned.settings, writer="cacto study") as started:
+        count = resolve_workers(started.run.settings.executor, workers)
+        return train(started.run, count, started.resume, None, reporter)

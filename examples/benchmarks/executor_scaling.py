@@ -33,7 +33,7 @@ import numpy as np
 
 from cacto_cli.config import load_config
 from cacto_cli.evaluation.grid import GridSpec, region_horizon
-from cacto_cli.learning.trainer import updates_for_iteration
+from cacto_cli.learning.schedules import updates_for_iteration
 from cacto_cli.to.ray_pool import RayPool, ray_module
 from cacto_cli.to.runner import OCPTask, TOPool
 
@@ -49,7 +49,7 @@ def di_hard_region() -> tuple[object, list[OCPTask]]:
 
 
 def car_phase(count: int, seed: int) -> tuple[object, list[OCPTask]]:
-    """Initial states uniform in the sampling box, start steps as :meth:`Trainer.sample_problems`."""
+    """Initial states uniform in the sampling box, start steps as `to_phase.sample_problems`."""
     loaded = load_config(PLUGINS / "dubins.yaml")
     system = loaded.system
     rng = np.random.default_rng(seed)

@@ -61,8 +61,8 @@ def main() -> None:
 
 def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
     from cacto_cli.config import load_config
+    from cacto_cli.learning.loop import TrainingLoop
     from cacto_cli.learning.reporting import Reporter
-    from cacto_cli.learning.trainer import Trainer
     from cacto_cli.run_dir import RunDir
 
     quiet = Reporter(quiet=True)
@@ -70,7 +70,7 @@ def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
     trainers = []
     for name, setting in (("eager", "false"), ("compiled", "true")):
         loaded = load_config(config, [f"training.compile={setting}"])
-        trainers.append(Trainer(RunDir.create(base / name, loaded.settings, loaded), quiet, seed=0))
+        trainers.append(TrainingLoop(RunDir.create(base / name, loaded.settings, loaded), quiet, seed=0))
     eager, compiled = trainers
     batches = random_batches(eager, 64, seed=1)
     weights = None
@@ -109,11 +109,11 @@ def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
         f"weights within {weight_dev:.1e} (relative)"
     )
 
-    def block(trainer: Trainer) -> float:
+    def block(trainer: TrainingLoop) -> float:
         begin = time.perf_counter()
         for k in range(steps):
             batch, _ = batches[k % len(batches)]
-            trainer.network_update(batch, weights)
+            trainer.update(batch, weights)
         return 1000 * (time.perf_counter() - begin) / steps
 
     eager_ms, compiled_ms, ratios = [], [], []
@@ -180,8 +180,9 @@ def eager_phases(trainer, batches, steps: int) -> None:
 
     from cacto_cli.learning.networks import value_and_state_gradient
     from cacto_cli.learning.targets import critic_targets, logsym, soft_update
+    from cacto_cli.learning.update_rule import actor_loss
 
-    actor, critic, target = trainer.actor, trainer.critic, trainer.target_critic
+    actor, critic, target = trainer.state.actor, trainer.state.critic, trainer.state.target_critic
     problem, settings = trainer.problem, trainer.settings
     names = [
         "target critic forward",
@@ -207,10 +208,10 @@ def eager_phases(trainer, batches, steps: int) -> None:
         diff = logsym(batch["value_gradient"]) - logsym(state_grad)
         td = target_values - values
         loss = torch.mean(td * td) + settings.k_s * torch.mean(diff * diff)
-        trainer.critic_optimizer.zero_grad(set_to_none=True)
+        trainer.state.critic_optimizer.zero_grad(set_to_none=True)
         loss.backward()
         marks.append(time.perf_counter())
-        trainer.critic_optimizer.step()
+        trainer.state.critic_optimizer.step()
         marks.append(time.perf_counter())
         states = batch["state"]
         actions = actor(states)
@@ -229,14 +230,13 @@ def eager_phases(trainer, batches, steps: int) -> None:
             + (cost_u_t * delta).sum(dim=1)
             + critic(torch.cat([x_lin, states[:, problem.n :] + 0.05], 1))
         )
-        non_terminal = (~batch["terminal"]).to(states.dtype)
-        q_loss = (q * non_terminal).sum() / non_terminal.sum().clamp(min=1.0)
+        q_loss = actor_loss(q, batch["terminal"])
         marks.append(time.perf_counter())
         grads = torch.autograd.grad(q_loss, list(actor.parameters()))
         marks.append(time.perf_counter())
         for parameter, grad in zip(actor.parameters(), grads, strict=True):
             parameter.grad = grad
-        trainer.actor_optimizer.step()
+        trainer.state.actor_optimizer.step()
         marks.append(time.perf_counter())
         soft_update(target, critic, settings.tau)
         marks.append(time.perf_counter())
@@ -255,7 +255,7 @@ def compiled_profile(trainer, batches) -> None:
     with profile() as prof:
         for k in range(100):
             batch, _ = batches[k % len(batches)]
-            trainer.network_update(batch, None)
+            trainer.update(batch, None)
     print("  compiled update, profiler (self CPU ms per update):")
     events = sorted(prof.key_averages(), key=lambda e: e.self_cpu_time_total, reverse=True)[:6]
     for event in events:
