@@ -96,7 +96,7 @@ def test_compiled_update_agrees_with_the_eager_update_over_30_steps(tmp_path: Pa
     eager = new_trainer(load_config(TOY, EAGER), tmp_path / "eager", 4, QUIET)
     compiled = new_trainer(load_config(TOY, COMPILED), tmp_path / "compiled", 4, QUIET)
     assert eager.update.compiled is None and compiled.update.compiled is not None
-    for a, b in zip(eager.critic.parameters(), compiled.critic.parameters(), strict=True):
+    for a, b in zip(eager.state.critic.parameters(), compiled.state.critic.parameters(), strict=True):
         assert torch.equal(a, b)  # the same seed: the same starting point
     for step, (batch, weights) in enumerate(random_batches(eager, 30, seed=8)):
         stats_e, td_e = eager.update(batch, weights)
@@ -106,12 +106,12 @@ def test_compiled_update_agrees_with_the_eager_update_over_30_steps(tmp_path: Pa
             assert c == pytest.approx(e, rel=1e-5, abs=1e-7), (step, name)
         assert relative_deviation(td_e, td_c) < 1e-5, step
     for name in ("actor", "critic", "target_critic"):
-        state_e = getattr(eager, name).state_dict()
-        state_c = getattr(compiled, name).state_dict()
+        state_e = getattr(eager.state, name).state_dict()
+        state_c = getattr(compiled.state, name).state_dict()
         for key in state_e:
             assert relative_deviation(state_e[key], state_c[key]) < 1e-5, (name, key)
     for name in ("actor_optimizer", "critic_optimizer"):
-        opt_e, opt_c = getattr(eager, name), getattr(compiled, name)
+        opt_e, opt_c = getattr(eager.state, name), getattr(compiled.state, name)
         for p_e, p_c in zip(opt_e.param_groups[0]["params"], opt_c.param_groups[0]["params"], strict=True):
             s_e, s_c = opt_e.state[p_e], opt_c.state[p_c]
             assert float(s_e["step"]) == float(s_c["step"]) == 30.0
@@ -141,7 +141,7 @@ def test_a_cosine_schedule_runs_on_one_compiled_graph_and_agrees_with_eager(tmp_
     assert torch._dynamo.utils.counters["stats"]["unique_graphs"] - graphs_before == 1
     assert compiled.update.compiled is not None  # no fallback to the eager update on the way
     for name in ("actor", "critic", "target_critic"):
-        state_e, state_c = getattr(eager, name).state_dict(), getattr(compiled, name).state_dict()
+        state_e, state_c = getattr(eager.state, name).state_dict(), getattr(compiled.state, name).state_dict()
         for key in state_e:
             assert relative_deviation(state_e[key], state_c[key]) < 1e-5, (name, key)
 

@@ -99,8 +99,8 @@ def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
         relative_deviation(a, b)
         for name in ("actor", "critic", "target_critic")
         for a, b in zip(
-            getattr(eager, name).state_dict().values(),
-            getattr(compiled, name).state_dict().values(),
+            getattr(eager.state, name).state_dict().values(),
+            getattr(compiled.state, name).state_dict().values(),
             strict=True,
         )
     )
