@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.contracts import System
-from cacto_cli.learning.phase_strategies import PHASE_STRATEGIES, PhaseContext, PhaseProblems
+from cacto_cli.errors import InternalFailure
+from cacto_cli.learning import phase_strategies
+from cacto_cli.learning.phase_strategies import PhaseContext, PhaseProblems
 from cacto_cli.learning.state import StopRequested, TrainingState
 from cacto_cli.learning.targets import transition_records
 from cacto_cli.settings import TrainingSettings
@@ -77,12 +79,14 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
     rng_before = copy.deepcopy(state.rng.bit_generator.state)
     x_init, t0_steps = sample_problems(state.rng, system, ctx.settings)
     problems = PhaseProblems(x_init, t0_steps, system.horizon - t0_steps)
-    strategies = [kind() for kind in PHASE_STRATEGIES.values()]
+    strategies = [kind() for kind in phase_strategies.PHASE_STRATEGIES.values()]
     strategies = [strategy for strategy in strategies if strategy.applies(ctx)]
     chosen: dict[str, Any] = {}
     for strategy in strategies:
         chosen.update(strategy.choose_states(ctx, problems))
-    warm = next(w for w in (s.warm_starts(ctx, problems) for s in strategies) if w is not None)
+    warm = next((w for w in (s.warm_starts(ctx, problems) for s in strategies) if w is not None), None)
+    if warm is None:
+        raise InternalFailure(f"{ctx.label}: no TO-phase strategy gave warm starts (PHASE_STRATEGIES)")
     rollout_time = time.perf_counter() - started - float(chosen.get("seconds_biased_sampling", 0.0))
     tasks = [
         OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, t0_step=int(t0))
