@@ -82,10 +82,10 @@ def bench(config: Path, rounds: int, steps: int, profile: bool) -> None:
     losses_e, losses_c = [], []
     for k in range(30):
         batch, _ = batches[k]
-        stats_e, _ = eager.network_update(batch, weights)
+        stats_e, _ = eager.update(batch, weights)
         if k == 0:
             started = time.perf_counter()
-        stats_c, _ = compiled.network_update(batch, weights)
+        stats_c, _ = compiled.update(batch, weights)
         if k == 0:
             print(f"  first compiled call (compilation included): {time.perf_counter() - started:.1f} s")
         losses_e.append((stats_e.value_loss, stats_e.gradient_loss, stats_e.actor_loss))
