@@ -20,9 +20,10 @@ from typing import Any
 
 import torch
 
-from cacto_cli.errors import InternalFailure
+from cacto_cli.errors import InternalFailure, Terminated
 from cacto_cli.learning import persistence, to_phase
 from cacto_cli.learning.metrics import MetricsLog, MetricsSink
+from cacto_cli.learning.phase_checks import check_phase_stored
 from cacto_cli.learning.phase_strategies import PhaseContext
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.schedules import learning_rate_fields, schedule_learning_rates, updates_for_iteration
@@ -106,7 +107,9 @@ class TrainingLoop:
         )
         solved = to_phase.solve_phase(ctx, fallback=self.to_settings.fallback == "naive")
         stored = to_phase.store_results(self.state, solved, self.settings, self.loaded.system.dt)
-        to_phase.check_phase_stored(stored)
+        # Right after the buffer took the phase: a phase that stored nothing into an empty buffer stops.
+        check_phase_stored(solved.results, len(self.state.buffer), ctx.label, self.reporter.line)
+        to_phase.count_phase(self.state, solved, stored)
         return to_phase.phase_row(solved, stored)
 
     def run_update_phase(self, count: int) -> dict[str, float]:
@@ -120,7 +123,7 @@ class TrainingLoop:
             self.reporter,
             self.stop_requested,
             self.save,
-            self.run.checkpoint_dir,
+            self.run.latest_checkpoint,
         )
         fields = {"seconds_updates": seconds}
         compile_seconds = self.update.take_compile_seconds()
@@ -194,7 +197,7 @@ def train(
 
     def request_stop(signum: int, _frame: Any) -> None:
         if loop.stop_signal is not None:  # second signal: stop now, the last checkpoint stays
-            raise KeyboardInterrupt
+            raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
         loop.stop_signal = signum
         reporter.line("stopping: finishing the current step, then writing a checkpoint ...")
 

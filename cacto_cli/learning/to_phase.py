@@ -154,20 +154,18 @@ def store_results(
         batch = {key: np.concatenate([r[key] for r in records]) for key in records[0]}
         added = len(batch["state"])
         state.buffer.add(batch)
+    return StoredPhase(len(solved.tasks), failures, added, tuple(costs))
+
+
+def count_phase(state: TrainingState, solved: SolvedPhase, stored: StoredPhase) -> None:
+    """Count a stored phase in the run's counters; the iteration's TO phase is done."""
     counters = state.counters
-    counters.to_episodes += len(solved.tasks)
-    counters.to_failures += failures
+    counters.to_episodes += stored.problems
+    counters.to_failures += stored.failures
     counters.to_fallbacks += solved.fallbacks
     counters.to_timeouts += solved.timeouts
     counters.to_diverged_warm_starts += solved.diverged_warm_starts
     counters.to_done = 1
-    return StoredPhase(len(solved.tasks), failures, added, tuple(costs))
-
-
-def check_phase_stored(stored: StoredPhase) -> None:
-    """The point right after a phase's results went into the buffer, where what it stored is
-    judged. A phase that stored nothing is let through today (the buffer may hold earlier phases)."""
-    del stored  # nothing is refused yet
 
 
 def phase_row(solved: SolvedPhase, stored: StoredPhase) -> dict[str, Any]:

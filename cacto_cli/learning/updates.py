@@ -103,10 +103,11 @@ def run_updates(
     reporter: Reporter,
     should_stop: Callable[[], bool],
     save: Callable[[], Path],
-    checkpoint_dir: Path,
+    latest_checkpoint: Callable[[], Path | None],
 ) -> float:
     """The update phase of the current iteration, from wherever it stopped, to ``count`` updates;
-    returns its seconds. ``save`` writes the periodic checkpoints (every ``checkpoint_every``)."""
+    returns its seconds. ``save`` writes the periodic checkpoints (every ``checkpoint_every``);
+    ``latest_checkpoint`` names the last one in the message of a non-finite loss."""
     started = time.perf_counter()
     counters, buffer = state.counters, state.buffer
     remaining = count - counters.updates_in_iteration
@@ -120,9 +121,10 @@ def run_updates(
             w = torch.as_tensor(weights, dtype=torch.float32, device=device) if buffer.prioritized else None
             stats, td_errors = update(batch, w)
             if not all(math.isfinite(v) for v in asdict(stats).values()):
+                last = latest_checkpoint()  # none yet: a new run's directory is removed
+                where = f"the last good checkpoint is {last}" if last else "no checkpoint was written yet"
                 raise InternalFailure(
-                    f"non-finite loss at update {counters.updates + 1} ({asdict(stats)}); "
-                    f"the last good checkpoint is in {checkpoint_dir}"
+                    f"non-finite loss at update {counters.updates + 1} ({asdict(stats)}); {where}"
                 )
             if buffer.prioritized:
                 buffer.update_priorities(indices, td_errors.cpu().numpy())
