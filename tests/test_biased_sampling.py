@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 from typing import Any
+from unittest import mock
 
 import numpy as np
 import pytest
@@ -74,7 +75,10 @@ def uniform_phase_draws(rng: np.random.Generator, trainer: TrainingLoop) -> tupl
 def phase_tasks(trainer: TrainingLoop, iteration: int) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     trainer.state.counters.iteration = iteration
     pool = RecordingPool()
-    row = trainer.run_to_phase(pool)  # type: ignore[arg-type]
+    # Every stub solve fails into an empty buffer, which the phase check stops on; the draws are the
+    # subject here, so the check stands aside.
+    with mock.patch("cacto_cli.learning.loop.check_phase_stored"):
+        row = trainer.run_to_phase(pool)  # type: ignore[arg-type]
     x_init = np.array([task.x_init for task in pool.tasks])
     t0_steps = np.array([task.t0_step for task in pool.tasks])
     return x_init, t0_steps, row
