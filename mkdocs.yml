@@ -76,9 +76,12 @@ nav:
   - Robots from URDF: robots.md
   - Writing a plugin: plugins.md
   - Running on a cluster: cluster.md
+  - Executors: executors.md
   - Reliability: reliability.md
-  # Pages of other features go here as they land: executors.md, run-directories.md, tracking.md,
-  # animate.md, simulate.md.
+  - Experiment tracking: tracking.md
+  - Animated rollouts: animate.md
+  - Closed-loop simulation: simulate.md
+  # Pages of other features go here as they land: run-directories.md.
   - Studies and the paper: studies.md
   - Results: results.md
   - Performance: performance.md

@@ -32,7 +32,7 @@ from cacto_cli.learning.updates import NetworkUpdater, loss_summary, run_updates
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
 from cacto_cli.to.executor import Executor, make_executor
-from cacto_cli.to.runner import WorkersLost
+from cacto_cli.to.tasks import WorkersLost
 
 
 class TrainingLoop:

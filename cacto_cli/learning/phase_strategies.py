@@ -26,7 +26,7 @@ from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.settings import TrainingSettings
 from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.executor import Executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 
 WarmStart = tuple[np.ndarray | None, np.ndarray | None]  # (states, controls); None: the naive one
 

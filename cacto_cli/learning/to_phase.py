@@ -19,7 +19,7 @@ from cacto_cli.learning.state import StopRequested, TrainingState
 from cacto_cli.learning.targets import transition_records
 from cacto_cli.settings import TrainingSettings
 from cacto_cli.to.engine import SolveResult
-from cacto_cli.to.runner import OCPTask, PhaseInterrupted, WorkersLost
+from cacto_cli.to.tasks import OCPTask, PhaseInterrupted, WorkersLost
 
 
 @dataclass
