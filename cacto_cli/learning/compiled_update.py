@@ -125,7 +125,8 @@ def compile_decision(setting: str, device: torch.device) -> tuple[bool, str]:
 def translated_transition(dynamics: TorchFunction, running_cost: TorchFunction) -> Transition:
     """(x, a) -> (f(x, a), l(x, a)) with f and l as torch ops, differentiable w.r.t. a.
 
-    f and l run in float64, like their CasADi originals; the results come back in x's dtype.
+    f and l run in float64, like their CasADi originals; f(x, a) comes back in x's dtype (l as it is:
+    :func:`~cacto_cli.learning.update_rule.q_values` converts it).
     """
 
     def transition(x: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -133,7 +134,7 @@ def translated_transition(dynamics: TorchFunction, running_cost: TorchFunction) 
         a64 = actions.double()
         (x_next,) = dynamics(x64, a64)
         (cost,) = running_cost(x64, a64)
-        return x_next.reshape(x.shape[0], x.shape[1]).to(x.dtype), cost.reshape(-1).to(x.dtype)
+        return x_next.reshape(x.shape[0], x.shape[1]).to(x.dtype), cost
 
     return transition
 

@@ -20,7 +20,7 @@ from cacto_cli.learning.targets import critic_loss, soft_update
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.settings import TrainingSettings
 
-# (x, a) -> (x_next, running cost), both in x's dtype and differentiable w.r.t. a.
+# (x, a) -> (x_next in x's dtype, running cost: B values of any float dtype), differentiable w.r.t. a.
 Transition = Callable[[torch.Tensor, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 # (parameters, gradients) -> None: one optimizer step, in place.
 ParameterStep = Callable[[Sequence[torch.Tensor], Sequence[torch.Tensor]], None]
@@ -67,12 +67,11 @@ def q_values(
     actions = actor(states)
     x_next, cost = transition(states[:, :n], actions)
     t_next = states[:, n:] + dt
-    return cost + critic(torch.cat([x_next, t_next], dim=1))
+    return cost.reshape(-1).to(states.dtype) + critic(torch.cat([x_next, t_next], dim=1))
 
 
-def actor_loss(q: torch.Tensor, terminal: torch.Tensor) -> torch.Tensor:
-    """Mean Q over the non-terminal nodes: terminal nodes have no action to improve."""
-    non_terminal = (~terminal).to(q.dtype)
+def actor_loss(q: torch.Tensor, non_terminal: torch.Tensor) -> torch.Tensor:
+    """Mean Q over the non-terminal nodes (``non_terminal``: 1 or 0 per node, in Q's dtype)."""
     return (q * non_terminal).sum() / non_terminal.sum().clamp(min=1.0)
 
 
@@ -120,7 +119,9 @@ def update_rule(
     with torch.no_grad():
         step_critic(critic_parameters, critic_gradients)
 
-    q_loss = actor_loss(q_values(actor, critic, transition, dt, batch["state"]), batch["terminal"])
+    # Terminal nodes have no action to improve.
+    non_terminal = (~batch["terminal"]).to(batch["state"].dtype)
+    q_loss = actor_loss(q_values(actor, critic, transition, dt, batch["state"]), non_terminal)
     # Gradients only w.r.t. the actor's weights: the critic's parameter gradients are never needed.
     actor_gradients = torch.autograd.grad(q_loss, actor_parameters)
     with torch.no_grad():

@@ -230,7 +230,7 @@ def eager_phases(trainer, batches, steps: int) -> None:
             + (cost_u_t * delta).sum(dim=1)
             + critic(torch.cat([x_lin, states[:, problem.n :] + 0.05], 1))
         )
-        q_loss = actor_loss(q, batch["terminal"])
+        q_loss = actor_loss(q, (~batch["terminal"]).to(states.dtype))
         marks.append(time.perf_counter())
         grads = torch.autograd.grad(q_loss, list(actor.parameters()))
         marks.append(time.perf_counter())
