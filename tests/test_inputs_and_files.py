@@ -71,14 +71,14 @@ def test_gitignore_names_the_virtual_environment() -> None:
 def test_a_non_finite_loss_before_the_first_checkpoint_does_not_point_at_one(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from cacto_cli.learning import trainer
+    from cacto_cli.learning import updates
 
-    def nan_update(self: trainer.Trainer, batch: object, weights: object) -> object:
+    def nan_update(self: updates.NetworkUpdater, batch: object, weights: object) -> object:
         stats, td = original(self, batch, weights)
         return type(stats)(**{**stats.__dict__, "value_loss": float("nan")}), td
 
-    original = trainer.Trainer.network_update
-    monkeypatch.setattr(trainer.Trainer, "network_update", nan_update)
+    original = updates.NetworkUpdater.__call__
+    monkeypatch.setattr(updates.NetworkUpdater, "__call__", nan_update)
     run = tmp_path / "run"
     args = ["train", str(TOY), "--run-dir", str(run)]
     for option in TINY_TOY:
