@@ -23,7 +23,8 @@ class MetricsLog:
 
     def __init__(self, path: Path) -> None:
         self.path = path
-        # Until the training loop has a metrics-sink hook, the tracker follows the rows written here.
+        # The tracker follows this log rather than the loop's sinks: it must also be cut back on
+        # resume, to the rows this log keeps, so that no step is written twice.
         self.tracking = RunTracking(path.parent)
 
     def append(self, record: dict[str, Any]) -> None:
