@@ -152,9 +152,13 @@ def _check_value(source: str, prefix: str, key: str, value: Any) -> Any:
         if value is not None and (
             isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_SUBSTEPS
         ):
-            raise ConfigError(
-                source, name, f"must be an integer in 1..{MAX_SUBSTEPS} or null, got {brief(value)}"
+            # Below the range the message is the one it always was; above, it names the limit.
+            limit = (
+                ""
+                if isinstance(value, int) and not isinstance(value, bool) and value < 1
+                else f" (at most {MAX_SUBSTEPS})"
             )
+            raise ConfigError(source, name, f"must be an integer >= 1{limit} or null, got {brief(value)}")
         return value
     if key in VECTOR_KEYS:
         vector = _vector(source, name, value)

@@ -90,8 +90,9 @@ def test_a_missing_config_that_names_a_shipped_one_reads_the_packaged_file(
 def test_a_local_file_wins_over_the_shipped_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.chdir(tmp_path)
     (tmp_path / "plugins").mkdir()
-    local = (REPO / "plugins" / "quickstart.yaml").read_text() + "training:\n  seed: 7\n"
-    (tmp_path / "plugins" / "quickstart.yaml").write_text(local)
+    local = yaml.safe_load((REPO / "plugins" / "quickstart.yaml").read_text())
+    local["training"]["seed"] = 7
+    (tmp_path / "plugins" / "quickstart.yaml").write_text(yaml.safe_dump(local))
     result = CliRunner().invoke(app, ["config", "show", "plugins/quickstart.yaml", "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["training"]["seed"] == 7
