@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any, Protocol
 
 from cacto_cli.composing import build_region, compose_system, default_task
+from cacto_cli.contract_checks import check_declared_names, validate_cost, validate_dynamics, validate_system
 from cacto_cli.contracts import (
     Cost,
     CostPlugin,
@@ -23,10 +24,6 @@ from cacto_cli.contracts import (
     Region,
     System,
     SystemPlugin,
-    check_declared_names,
-    validate_cost,
-    validate_dynamics,
-    validate_system,
 )
 from cacto_cli.errors import ConfigError, UserInputError
 from cacto_cli.migrate.contract_v1 import adopt_whole_system

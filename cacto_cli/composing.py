@@ -13,6 +13,12 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from cacto_cli.contract_checks import (
+    check_declared_names,
+    validate_dynamics,
+    validate_region,
+    validate_system,
+)
 from cacto_cli.contracts import (
     MAX_GRID_POINTS,
     REGION_KEYS,
@@ -21,10 +27,6 @@ from cacto_cli.contracts import (
     Region,
     System,
     SystemPlugin,
-    check_declared_names,
-    validate_dynamics,
-    validate_region,
-    validate_system,
 )
 from cacto_cli.errors import ConfigError, brief, suggest
 from cacto_cli.integrators import discretize, fix_time_step

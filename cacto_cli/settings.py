@@ -16,114 +16,45 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import math
 import typing
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+from cacto_cli import setting_rules
 from cacto_cli.errors import ConfigError, InvalidArgument, brief, suggest
+from cacto_cli.setting_fields import FieldSpec, default_of, kind_of
+from cacto_cli.setting_rules import (
+    CANDIDATES,
+    FRACTION,
+    HIDDEN,
+    LEARNING_RATE,
+    MAX_COUNT,
+    MAX_LIST,
+    MAX_WORKERS,
+    PRINT_LEVEL,
+    REGULARIZATION,
+    SECONDS,
+    SEED,
+    TOLERANCE,
+    UNIT_INTERVAL,
+    WORKERS,
+    in_range,
+    positive_integers,
+    setting,
+)
 from cacto_cli.task import MAX_HORIZON, MAX_MAGNITUDE, TaskSettings
 
-# --------------------------------------------------------------------------------------------------
-# Declaring a field
-
-
-@dataclass(frozen=True)
-class Rule:
-    """A range check: ``text`` is what an error says ("must be > 0"), ``shown`` what the README shows."""
-
-    text: str
-    check: Callable[[Any], bool]
-    shown: str = ""
-    # A range's lower side alone, so that a value below it is told what it was told before ranges
-    # had upper bounds ("must be > 0"); ``text`` for every other failure.
-    lower: Callable[[Any], bool] | None = None
-    lower_text: str = ""
-
-    @property
-    def display(self) -> str:
-        """The rule as the configuration table shows it."""
-        return self.shown or self.text
-
-    def broken_by(self, value: Any) -> str:
-        """What ``value`` breaks: the lower side's text when it is below the range, else ``text``."""
-        if self.lower is not None and not self.lower(value):
-            return self.lower_text
-        return self.text
-
-
-def _number_text(value: float) -> str:
-    return f"{value:d}" if isinstance(value, int) else f"{value:g}"
-
-
-def in_range(low: float, high: float, *, open_low: bool = False) -> Rule:
-    """A closed range ``[low, high]`` (``(low, high]`` with ``open_low``); integers as ``low..high``.
-
-    Every number of the schema has an upper bound: a value that passes must fit what the solver's
-    C ``int``, float64 arithmetic and the machine's memory allow, so a typo is refused here with the
-    limit in the message instead of reaching the allocator or the C++ layer.
-    """
-    if isinstance(low, int) and isinstance(high, int) and not open_low:
-        text = f"in {low}..{high}"
-        shown = f"{_number_text(low)} … {_number_text(high)}"
-    else:
-        text = f"in {'(' if open_low else '['}{_number_text(low)}, {_number_text(high)}]"
-        shown = text[3:]
-    if open_low:
-        return Rule(text, lambda v: low < v <= high, shown, lambda v: low < v, f"> {_number_text(low)}")
-    below = "> 0" if low == 1 and isinstance(low, int) else f">= {_number_text(low)}"
-    return Rule(text, lambda v: low <= v <= high, shown, lambda v: low <= v, below)
-
-
-# MAX_MAGNITUDE (cacto_cli.task): the largest number taken without a range of its own.
-MAGNITUDE = Rule(f"in [-{MAX_MAGNITUDE:g}, {MAX_MAGNITUDE:g}]", lambda v: abs(v) <= MAX_MAGNITUDE)
-# Counts: at most what a loop of a day or an array of a few GiB can hold; the solvers take C ints.
-MAX_COUNT = 10**9
-# Signs only, for plugin options: a plugin option also stays within MAX_MAGNITUDE (plugin_options).
-POSITIVE = Rule("> 0", lambda v: v > 0)
-NON_NEGATIVE = Rule(">= 0", lambda v: v >= 0, "≥ 0")
-AT_LEAST_ONE = Rule(">= 1", lambda v: v >= 1, "≥ 1")
-UNIT_INTERVAL = Rule("in (0, 1]", lambda v: 0 < v <= 1, "(0, 1]")
-FRACTION = Rule("in [0, 1]", lambda v: 0 <= v <= 1, "[0, 1]")
-CANDIDATES = Rule("in 2..1024", lambda v: 2 <= v <= 1024, "2 … 1024")
-PRINT_LEVEL = Rule("in 0..12", lambda v: 0 <= v <= 12, "0..12")
-TOLERANCE = in_range(0.0, 1e6, open_low=True)
-SECONDS = in_range(0.0, 1e6, open_low=True)  # about 11 days
-# Bounds that keep a typo from starting thousands of processes or overflowing a seed.
-MAX_WORKERS = 1024
-SEED = Rule("in [0, 2**32)", lambda v: 0 <= v < 2**32, "0 … 2³²−1")
-WORKERS = Rule(f"in 0..{MAX_WORKERS}", lambda v: 0 <= v <= MAX_WORKERS, f"0 … {MAX_WORKERS}")
-# The widest layer (a 16384 × 16384 float32 weight matrix is 1 GiB) and the most layers.
-MAX_WIDTH = 16384
-MAX_LAYERS = 64
-MAX_LIST = 10_000
-
-
-def positive_integers(high: int, longest: int) -> Rule:
-    """A non-empty list of at most ``longest`` integers in 1..``high``."""
-    return Rule(
-        f"a list of 1 to {longest} positive integers of at most {high}",
-        lambda v: (
-            0 < len(v) <= longest
-            and all(isinstance(k, int) and not isinstance(k, bool) and 0 < k <= high for k in v)
-        ),
-        f"1 to {longest} positive integers ≤ {high}",
-    )
-
-
-POSITIVE_INTEGERS = positive_integers(MAX_COUNT, MAX_LIST)
-HIDDEN = positive_integers(MAX_WIDTH, MAX_LAYERS)
-LEARNING_RATE = in_range(0.0, 10.0, open_low=True)
-REGULARIZATION = in_range(0.0, 1e6)
-
-
-def setting(default: Any, help: str, rule: Rule | None = None, shown: str = "") -> Any:
-    """A dataclass field with its help sentence and range rule (``shown``: the README's default)."""
-    metadata = {"help": help, "rule": rule, "shown": shown}
-    if isinstance(default, (dict, list)):
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=metadata)
-    return field(default=default, metadata=metadata)
+# Plugins declare their options' ranges with these rules and import them from here; they are
+# defined in setting_rules with the rest.
+AT_LEAST_ONE = setting_rules.AT_LEAST_ONE
+MAGNITUDE = setting_rules.MAGNITUDE
+MAX_LAYERS = setting_rules.MAX_LAYERS
+MAX_WIDTH = setting_rules.MAX_WIDTH
+NON_NEGATIVE = setting_rules.NON_NEGATIVE
+POSITIVE = setting_rules.POSITIVE
+POSITIVE_INTEGERS = setting_rules.POSITIVE_INTEGERS
+Rule = setting_rules.Rule
 
 
 # --------------------------------------------------------------------------------------------------
@@ -423,117 +354,6 @@ def resolve_workers(executor: ExecutorSettings, workers: int | None = None) -> i
 # The schema derived from the dataclasses
 
 
-@dataclass(frozen=True)
-class FieldSpec:
-    """One option as the loader, the README table and ``cacto config show`` see it."""
-
-    section: str
-    name: str
-    kind: str  # "float" | "int" | "bool" | "str" | "choice" | "int_list" | "mapping"
-    default: Any  # in the stored form (lists, not tuples)
-    help: str
-    rule: Rule | None = None
-    choices: tuple[str, ...] = ()
-    shown_default: str = ""
-
-    @property
-    def takes_booleans(self) -> bool:
-        """A choice among strings that include "true" and "false" also takes YAML's booleans."""
-        return self.kind == "choice" and {"true", "false"} <= set(self.choices)
-
-    @property
-    def key(self) -> str:
-        """``section.name``."""
-        return f"{self.section}.{self.name}"
-
-    @property
-    def allowed(self) -> str:
-        """What values are allowed, as the configuration table shows it."""
-        if self.choices:
-            return ", ".join(self.choices)
-        if self.kind == "bool":
-            return "true, false"
-        if self.kind == "mapping":
-            return "named regions, see below"
-        if self.kind == "str":
-            return "a string"
-        return self.rule.display if self.rule is not None else ""
-
-    @property
-    def default_text(self) -> str:
-        """The default as the configuration table shows it."""
-        if self.shown_default:
-            return self.shown_default
-        value = self.default
-        if isinstance(value, bool):
-            return "true" if value else "false"
-        return str(value)
-
-    def check(self, value: Any, source: str) -> Any:
-        """The value in its stored form; a wrong type, choice or range is a :class:`ConfigError`."""
-        key = self.key
-        if isinstance(value, bool) and self.takes_booleans:  # YAML reads true/false as booleans
-            value = "true" if value else "false"
-        if not _type_ok(value, self.kind):
-            expected = "a string or true or false" if self.takes_booleans else _TYPE_NAMES[self.kind]
-            raise ConfigError(source, key, f"expected {expected}, got {brief(value)}")
-        if self.choices and value not in self.choices:
-            hint = suggest(str(value), self.choices)
-            raise ConfigError(
-                source, key, f"must be one of {', '.join(self.choices)}, got {brief(value)}{hint}"
-            )
-        if self.rule is not None and not self.rule.check(value):
-            raise ConfigError(source, key, f"must be {self.rule.broken_by(value)}, got {brief(value)}")
-        return float(value) if self.kind == "float" else value
-
-
-_TYPE_NAMES = {
-    "float": "a number",
-    "int": "an integer",
-    "bool": "true or false",
-    "str": "a string",
-    "choice": "a string",
-    "int_list": "a list",
-    "mapping": "a mapping",
-}
-
-
-def _type_ok(value: Any, kind: str) -> bool:
-    if isinstance(value, bool) and kind != "bool":
-        return False
-    if kind == "float":
-        return isinstance(value, (int, float)) and math.isfinite(value)
-    expected = {"int": int, "bool": bool, "str": str, "choice": str, "int_list": list, "mapping": dict}[kind]
-    return isinstance(value, expected)
-
-
-def _kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
-    origin = typing.get_origin(annotation)
-    if origin is Literal:
-        return "choice", tuple(str(a) for a in typing.get_args(annotation))
-    if annotation is float:
-        return "float", ()
-    if annotation is bool:
-        return "bool", ()
-    if annotation is int:
-        return "int", ()
-    if annotation is str:
-        return "str", ()
-    if origin is tuple:
-        return "int_list", ()
-    if origin in (Mapping, dict) or annotation is dict:
-        return "mapping", ()
-    raise TypeError(f"unsupported settings type {annotation!r}")
-
-
-def _default_of(f: dataclasses.Field[Any]) -> Any:
-    if f.default is not dataclasses.MISSING:
-        return f.default
-    factory = f.default_factory
-    assert callable(factory)
-    return factory()
-
-
 def fields_of(section: str) -> dict[str, FieldSpec]:
     """The options of a framework section, in declaration order."""
     return _SCHEMA[section]
@@ -545,12 +365,12 @@ def _build_schema() -> dict[str, dict[str, FieldSpec]]:
         hints = typing.get_type_hints(cls)
         specs = {}
         for f in dataclasses.fields(cls):
-            kind, choices = _kind_of(hints[f.name])
+            kind, choices = kind_of(hints[f.name])
             specs[f.name] = FieldSpec(
                 section=section,
                 name=f.name,
                 kind=kind,
-                default=_default_of(f),
+                default=default_of(f),
                 help=str(f.metadata.get("help", "")),
                 rule=f.metadata.get("rule"),
                 choices=choices,

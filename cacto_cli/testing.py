@@ -41,15 +41,8 @@ import numpy as np
 
 from cacto_cli import plugin_options
 from cacto_cli.composing import system_from_built
-from cacto_cli.contracts import (
-    Cost,
-    CostPlugin,
-    PluginContractError,
-    PluginOptionError,
-    System,
-    SystemPlugin,
-    validate_cost,
-)
+from cacto_cli.contract_checks import validate_cost
+from cacto_cli.contracts import Cost, CostPlugin, PluginContractError, PluginOptionError, System, SystemPlugin
 from cacto_cli.errors import ConfigError
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.task import TaskSettings, resolve_task

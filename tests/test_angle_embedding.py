@@ -18,7 +18,8 @@ import torch
 from torch.nn import functional
 
 from cacto_cli.config import load_config, read_yaml, resolve_config
-from cacto_cli.contracts import PluginContractError, validate_system
+from cacto_cli.contract_checks import validate_system
+from cacto_cli.contracts import PluginContractError
 from cacto_cli.learning.checkpoint import checkpoint_path, load_checkpoint, save_checkpoint
 from cacto_cli.learning.loop import TrainingLoop
 from cacto_cli.learning.networks import (

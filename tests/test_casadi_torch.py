@@ -16,7 +16,8 @@ import torch
 
 from cacto_cli.building import system_from_plugin
 from cacto_cli.casadi_torch import UntranslatableFunction, translate
-from cacto_cli.contracts import Cost, System, validate_cost
+from cacto_cli.contract_checks import validate_cost
+from cacto_cli.contracts import Cost, System
 from cacto_cli.errors import UserInputError
 from cacto_cli.learning.networks import Actor
 from cacto_cli.learning.rollout import policy_rollout, rollout_dynamics

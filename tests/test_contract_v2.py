@@ -472,7 +472,7 @@ def test_an_end_effector_of_any_dimension_is_accepted() -> None:
 
     import casadi as ca
 
-    from cacto_cli.contracts import validate_system
+    from cacto_cli.contract_checks import validate_system
     from cacto_cli.evaluation.plotting import end_effector_path
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
@@ -519,7 +519,7 @@ def cacto_register_systems(context):
 def test_cost_sum_with_the_framework_control_limit_penalty() -> None:
     import casadi as ca
 
-    from cacto_cli.contracts import validate_cost
+    from cacto_cli.contract_checks import validate_cost
     from cacto_cli.cost_terms import CostSum
     from cacto_plugins.systems import DOUBLE_INTEGRATOR
 
@@ -546,7 +546,8 @@ def test_cost_sum_with_the_framework_control_limit_penalty() -> None:
 def test_terms_that_do_not_sum_to_the_cost_are_refused() -> None:
     import dataclasses
 
-    from cacto_cli.contracts import CostTerm, PluginContractError, validate_cost
+    from cacto_cli.contract_checks import validate_cost
+    from cacto_cli.contracts import CostTerm, PluginContractError
     from cacto_cli.cost_terms import control_limit_penalty
     from cacto_plugins.costs import REACH_AVOID
     from cacto_plugins.systems import DUBINS
@@ -611,7 +612,8 @@ def test_reach_avoid_geometry_is_its_obstacles_and_goal_and_the_figures_draw_it(
 def test_bad_geometry_is_refused_naming_the_shape(shape: object, needle: str) -> None:
     import dataclasses
 
-    from cacto_cli.contracts import PluginContractError, validate_cost
+    from cacto_cli.contract_checks import validate_cost
+    from cacto_cli.contracts import PluginContractError
 
     loaded = load_config(QUICKSTART)
     with pytest.raises(PluginContractError, match=re.escape(needle)):

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from cacto_cli.building import system_from_plugin
-from cacto_cli.contracts import Cost, System, validate_cost
+from cacto_cli.contract_checks import validate_cost
+from cacto_cli.contracts import Cost, System
 from cacto_cli.plugins import get_registry
 
 REACH_AVOID_DEFAULTS = {

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
-from cacto_cli.contracts import Drawing, PluginContractError, validate_drawing
+from cacto_cli.contract_checks import validate_drawing
+from cacto_cli.contracts import Drawing, PluginContractError
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.visuals.drawing import END_EFFECTOR, track
 

@@ -5,13 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from cacto_cli.composing import build_region
-from cacto_cli.contracts import (
-    PluginContractError,
-    System,
-    SystemPlugin,
-    check_declared_names,
-    validate_system,
-)
+from cacto_cli.contract_checks import check_declared_names, validate_system
+from cacto_cli.contracts import PluginContractError, System, SystemPlugin
 from cacto_cli.errors import ConfigError
 from cacto_cli.progress import log_line
 from cacto_cli.task import MAX_HORIZON, TaskSettings
