@@ -4,18 +4,14 @@ nothing left behind by a new run; with data already in the buffer the run goes o
 from __future__ import annotations
 
 import math
-import os
-import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_plugins import TO_FAULTS_SOURCE, write_distribution
 from tiny_runs import TINY_TOY
 from typer.testing import CliRunner
 
-from cacto_cli import plugins
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.learning.phase_checks import (
@@ -90,24 +86,6 @@ class Lines(Reporter):
 
     def line(self, text: str) -> None:
         self.lines.append(text)
-
-
-@pytest.fixture
-def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable[[str], None]]:
-    """The fault-injecting test plugin (fake_plugins.TO_FAULTS_SOURCE) for the TO workers."""
-    root = write_distribution(
-        tmp_path / "faults",
-        TO_FAULTS_SOURCE,
-        dist="to_faults",
-        module="to_faults_plugin",
-        entry_name="faults",
-    )
-    monkeypatch.syspath_prepend(str(root))
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
-    plugins.clear_registry_cache()
-    yield lambda fault: monkeypatch.setenv("CACTO_TEST_TO_FAULT", fault)
-    plugins.clear_registry_cache()
-    sys.modules.pop("to_faults_plugin", None)
 
 
 def test_a_later_phase_that_stores_nothing_is_a_warning_and_the_run_finishes(

@@ -26,6 +26,13 @@ def _sets(overrides: list[str]) -> list[str]:
     return [a for o in overrides for a in ("--set", o)]
 
 
+def _train_toy(run: Path, keep: int) -> None:
+    """The tiny toy run (seed 2) with ``training.keep_checkpoints=keep``; it must finish."""
+    args = ["train", TOY, "--run-dir", str(run), "--seed", "2"]
+    result = CliRunner().invoke(app, [*args, *_sets([*TINY_TOY, f"training.keep_checkpoints={keep}"])])
+    assert result.exit_code == 0, result.output
+
+
 def _updates(run: Path) -> list[int]:
     return [u for u, _ in list_checkpoints(run)]
 
@@ -34,34 +41,14 @@ def _updates(run: Path) -> list[int]:
 def full_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny toy run keeping every checkpoint: 10, 15, 20, 30, 40."""
     run = tmp_path_factory.mktemp("retention") / "all"
-    args = [
-        "train",
-        TOY,
-        "--run-dir",
-        str(run),
-        "--seed",
-        "2",
-        *_sets([*TINY_TOY, "training.keep_checkpoints=0"]),
-    ]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
+    _train_toy(run, keep=0)
     assert _updates(run) == [10, 15, 20, 30, 40]
     return run
 
 
 def test_training_keeps_the_last_n_and_the_same_final_state(full_run: Path, tmp_path: Path) -> None:
     run = tmp_path / "two"
-    args = [
-        "train",
-        TOY,
-        "--run-dir",
-        str(run),
-        "--seed",
-        "2",
-        *_sets([*TINY_TOY, "training.keep_checkpoints=2"]),
-    ]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
+    _train_toy(run, keep=2)
     assert _updates(run) == [30, 40]
     # Pruning changes neither what is trained nor the hash (keep_checkpoints is a resumable key).
     ours, theirs = (

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tiny_runs import SMALL_NETS
+from tiny_runs import ONE_ITERATION as TINY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
@@ -22,17 +22,6 @@ from cacto_cli.to.runner import OCPTask
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 QUIET = Reporter(quiet=True)
-TINY = [
-    "training.e_update=2",
-    "training.updates_per_iteration=[5]",
-    "training.max_updates=5",
-    "training.batch_size=8",
-    "training.buffer_size=200",
-    "training.td_steps=3",
-    "training.checkpoint_every=5",
-    "training.tracking=none",
-    *SMALL_NETS,
-]
 SYSTEMS = {"di": ("quickstart.yaml", 16, "10,0,0,0"), "car": ("dubins.yaml", 12, "10,2,3.14,0,0")}
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from fake_plugins import NAN_COST_SOURCE, TO_FAULTS_SOURCE, write_distribution
+from fake_plugins import NAN_COST_SOURCE, write_distribution
 from tiny_runs import TINY_TOY
 
 from cacto_cli import plugins, progress
@@ -48,24 +48,6 @@ QUIET = Reporter(quiet=True)
 @pytest.fixture(scope="module")
 def di():
     return load_config(PLUGINS / "double_integrator.yaml", [f"task.horizon={H}", "to.max_seconds=2"])
-
-
-@pytest.fixture
-def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
-    """The fault-injecting test plugin on sys.path; returns a setter for CACTO_TEST_TO_FAULT."""
-    root = write_distribution(
-        tmp_path / "faults",
-        TO_FAULTS_SOURCE,
-        dist="to_faults",
-        module="to_faults_plugin",
-        entry_name="faults",
-    )
-    monkeypatch.syspath_prepend(str(root))
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
-    plugins.clear_registry_cache()
-    yield lambda fault: monkeypatch.setenv("CACTO_TEST_TO_FAULT", fault)
-    plugins.clear_registry_cache()
-    sys.modules.pop("to_faults_plugin", None)
 
 
 # --- diverged warm starts -------------------------------------------------------------------------

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from tiny_runs import SMALL_NETS
+from tiny_runs import ONE_ITERATION as TINY
 from typer.testing import CliRunner
 
 from cacto_cli.app import app
@@ -25,17 +25,6 @@ iio = pytest.importorskip("imageio.v3")
 
 PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 QUIET = Reporter(quiet=True)
-TINY = [
-    "training.e_update=2",
-    "training.updates_per_iteration=[5]",
-    "training.max_updates=5",
-    "training.batch_size=8",
-    "training.buffer_size=200",
-    "training.td_steps=3",
-    "training.checkpoint_every=5",
-    "training.tracking=none",
-    *SMALL_NETS,
-]
 RUNS = {
     "di": ("quickstart.yaml", ["task.horizon=20"]),
     "car": ("dubins.yaml", ["task.horizon=16"]),

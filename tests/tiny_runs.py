@@ -22,3 +22,16 @@ TINY_TOY = [
     "training.checkpoint_every=10",
     *SMALL_NETS,
 ]
+# Any shipped config: one TO phase of two problems and five updates (the horizon set by each test);
+# no tracking, so that nothing but the run itself is written.
+ONE_ITERATION = [
+    "training.e_update=2",
+    "training.updates_per_iteration=[5]",
+    "training.max_updates=5",
+    "training.batch_size=8",
+    "training.buffer_size=200",
+    "training.td_steps=3",
+    "training.checkpoint_every=5",
+    "training.tracking=none",
+    *SMALL_NETS,
+]
