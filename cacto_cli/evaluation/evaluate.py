@@ -31,7 +31,7 @@ from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import resolve_workers
 from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.executor import Executor, make_executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 
 TOY_GRID_POINTS = 101
 

@@ -21,7 +21,7 @@ from cacto_cli.contracts import MAX_GRID_POINTS, Region, System
 from cacto_cli.errors import InternalFailure, InvalidArgument, RegionError, UserInputError
 from cacto_cli.evaluation.results import GridResult, summarize
 from cacto_cli.to.executor import Executor, make_executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 
 WarmStartFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 WarmStart = Literal["naive", "policy", "both"]

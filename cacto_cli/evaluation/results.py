@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.contracts import Cost, Region
-from cacto_cli.to.runner import DIVERGED_STATUS, TIMEOUT_STATUS
+from cacto_cli.to.tasks import DIVERGED_STATUS, TIMEOUT_STATUS
 
 
 def finite_or_none(value: float) -> float | None:

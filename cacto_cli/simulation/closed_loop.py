@@ -24,7 +24,7 @@ from cacto_cli.errors import InvalidArgument
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.simulation.policies import Policy
 from cacto_cli.to.executor import Executor, make_executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 
 MODES = ("policy", "to", "mpc")
 

@@ -23,7 +23,7 @@ from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import resolve_workers
 from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.executor import make_executor
-from cacto_cli.to.runner import OCPTask
+from cacto_cli.to.tasks import OCPTask
 from cacto_cli.visuals.animation import DEFAULT_MAX_FRAMES, Panel, render_frames, write_gif, write_mp4
 from cacto_cli.visuals.drawing import PointTrack, track
 
