@@ -37,7 +37,7 @@ from cacto_cli.to import codegen
 from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 
-# The status of a solve stopped at ``to.max_seconds`` (the pools' TIMEOUT_STATUS has the same value).
+# The status of a solve stopped at ``to.max_seconds``, in-process or by a pool (to/tasks.py uses it).
 TIMEOUT_STATUS = "timeout"
 # IPOPT's own stop at its ``max_wall_time`` (set to ``to.max_seconds``), reported as TIMEOUT_STATUS.
 IPOPT_TIMEOUT = "Maximum_WallTime_Exceeded"

@@ -11,9 +11,12 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.errors import CactoError, InternalFailure, UserInputError
+from cacto_cli.to import engine
 from cacto_cli.to.engine import SolveResult
 
-TIMEOUT_STATUS = "timeout"
+# A solve stopped at to.max_seconds has one status, whether the engine or a pool stopped it.
+TIMEOUT_STATUS = engine.TIMEOUT_STATUS
+
 DIVERGED_STATUS = "Diverged_Warm_Start"
 NON_FINITE_STATUS = "Non_Finite_Warm_Start"
 WORKER_DIED_STATUS = "Worker_Died"
