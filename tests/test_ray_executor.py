@@ -169,15 +169,22 @@ def test_a_lost_actor_and_a_lost_node_leave_the_results_unchanged(
             assert r.success == e.success and r.total_cost == e.total_cost
             assert np.array_equal(r.states, e.states) and np.array_equal(r.value_gradient, e.value_gradient)
 
-    # One problem per call: the phase must still be running when Ray notices the lost node (with calls
-    # of several problems the survivors can finish the 16 before the loss is detected).
+    # Only the other node can be lost (the driver is attached to the head). Phase 1 kills the head's
+    # actor, so that its replacement starts on the head, the one CPU free: the other node's actor
+    # then works throughout phase 2, and its node is lost while it holds problems. (Were the actor
+    # lost in phase 1 the other node's, its replacement could still be building its problem when that
+    # node goes: an actor lost while starting holds no problems and is no worker death.) One problem
+    # per call: the phase must still be running when Ray notices the lost node.
+    head = next(n for n in cluster.list_all_nodes() if n.head)  # type: ignore[attr-defined]
+    other = next(n for n in cluster.list_all_nodes() if not n.head)  # type: ignore[attr-defined]
     with RayPool(spec, 0, chunk=1, progress="line") as pool:
         assert pool.workers == 2  # 0: one actor per CPU of the cluster
+        assert sorted(pool.worker_nodes.values()) == sorted([head.node_id, other.node_id])
         killed: list[int] = []
 
         def kill_an_actor() -> bool:
             if pool.last_phase.solved >= 3 and not killed:
-                killed.append(pool.worker_pids[0])
+                killed.extend(pid for pid, node in pool.worker_nodes.items() if node == head.node_id)
                 os.kill(killed[0], signal.SIGKILL)
             return False
 
@@ -186,19 +193,24 @@ def test_a_lost_actor_and_a_lost_node_leave_the_results_unchanged(
         assert "phase 1: 16 problems, 16 solved, 0 failed, 1 worker lost, its problems resubmitted" in (
             capfd.readouterr().err
         )
-        nodes = [n for n in cluster.list_all_nodes() if not n.head]  # type: ignore[attr-defined]
-        removed: list[bool] = []
+        on_other = [pid for pid, node in pool.worker_nodes.items() if node == other.node_id]
+        assert len(on_other) == 1  # untouched by phase 1, and ready since the pool started
+        removed: list[int] = []
 
         def lose_a_node() -> bool:
             if pool.last_phase.solved >= 3 and not removed:
-                cluster.remove_node(nodes[0])  # type: ignore[attr-defined]
-                removed.append(True)
+                # A ready actor is sent two calls while problems are queued: it holds problems now.
+                assert on_other[0] in pool.worker_pids and pool.last_phase.solved < len(tasks) - 4
+                cluster.remove_node(other)  # type: ignore[attr-defined]
+                removed.append(on_other[0])
             return False
 
         try:
             same(pool.solve_all(tasks, label="phase 2", should_stop=lose_a_node))
-            assert pool.last_phase.worker_deaths >= 1
-            assert "phase 2: 16 problems, 16 solved, 0 failed" in capfd.readouterr().err
+            assert removed and pool.last_phase.worker_deaths == 1 and removed[0] not in pool.worker_pids
+            assert "phase 2: 16 problems, 16 solved, 0 failed, 1 worker lost, its problems resubmitted" in (
+                capfd.readouterr().err
+            )
         finally:  # the other tests need the two-node cluster back, whatever happened here
             if removed:
                 cluster.add_node(num_cpus=1)  # type: ignore[attr-defined]

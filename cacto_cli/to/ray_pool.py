@@ -75,11 +75,13 @@ class RayWorker:
         self.worker, self.error = build_worker(spec)
 
     def ready(self) -> tuple[Any, ...]:
-        """("ready", n, m, pid) once the problem is built, ("error", exit code, message) otherwise."""
+        """("ready", n, m, pid, node id) once the problem is built, ("error", exit code, message)
+        otherwise."""
         if self.worker is None:
             assert self.error is not None
             return ("error", *self.error)
-        return ("ready", self.worker.problem.n, self.worker.problem.m, os.getpid())
+        node = ray_module().get_runtime_context().get_node_id()
+        return ("ready", self.worker.problem.n, self.worker.problem.m, os.getpid(), node)
 
     def solve(
         self, jobs: list[tuple[int, OCPTask]], with_vx: bool, call_seconds: float
@@ -106,12 +108,14 @@ class RayWorker:
 
 
 class _Actor(WorkerSlot):
-    """One actor as the driver sees it: its handle and the reference to its ready answer."""
+    """One actor as the driver sees it: its handle, the reference to its ready answer and, once it
+    is ready, the Ray node it runs on."""
 
     def __init__(self, handle: Any, ready_ref: Any) -> None:
         super().__init__()
         self.handle = handle
         self.ready_ref = ready_ref
+        self.node: str | None = None
 
 
 def auto_chunk(pending: int, actors: int, seconds_per_problem: float | None = None) -> int:
@@ -246,8 +250,13 @@ class RayPool(Executor[_Actor]):
             return Died(actor)
         if message[0] == "error":
             raise build_error(message[1], message[2])
-        _, n, m, pid = message
+        _, n, m, pid, actor.node = message
         return Ready(actor, n, m, pid)
+
+    @property
+    def worker_nodes(self) -> dict[int, str]:
+        """The Ray node id of each working actor, by its process id (as in :attr:`worker_pids`)."""
+        return {s.pid: s.node for s in self._slots if s.ready and s.pid is not None and s.node is not None}
 
     def end(self, slot: _Actor) -> None:
         with contextlib.suppress(Exception):
