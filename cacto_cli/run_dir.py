@@ -20,16 +20,17 @@ from cacto_cli.config import (
     apply_overrides,
     dump_config,
     load_resolved,
+    parse_override,
     read_yaml,
     resolve_settings,
 )
-from cacto_cli.errors import InvalidArgument, RunDirExistsError, UserInputError
+from cacto_cli.errors import ConfigError, InvalidArgument, RunDirExistsError, UserInputError, suggest
 from cacto_cli.files import DirectoryLock, check_writable, remove_stale_temporaries
 from cacto_cli.migrate.layout import StoredLayout, earlier_hashes, read_layout, stored_form, write_layout
 from cacto_cli.run_hash import run_config_hash
 
 __all__ = ["RunDir", "run_config_hash"]
-from cacto_cli.settings import Settings
+from cacto_cli.settings import SCHEMA, Settings
 
 if TYPE_CHECKING:
     from cacto_cli.learning.checkpoint import Checkpoint, PolicyCheckpoint
@@ -43,6 +44,43 @@ EVAL_DIR = "eval"
 CACHE_DIR = "cache"
 EXPORT_DIR = "export"
 LOCK_FILE = "cacto.lock"
+
+# The ``to`` keys an evaluation of a trained run may set (``evaluate``/``grid-eval RUN --set
+# to.KEY=VALUE``): how each problem is solved and for how long, never which problem it is
+# (``control_bounds`` changes the NLP) nor what the networks learned from. A key added here works at
+# once: the evaluation cache keys every TO setting a grid depends on.
+EVALUATION_TO_KEYS = (
+    "max_seconds",
+    "max_iter",
+    "tol",
+    "acceptable_tol",
+    "solver",
+    "print_level",
+    "codegen",
+    "cache_dir",
+    "solver_cache_mb",
+    "fallback",
+    "warm_start_limit",
+)
+
+
+def _evaluation_key(text: str) -> str | None:
+    """The ``to`` key an evaluation's ``--set`` override sets (None for ``executor.*``); any other
+    key is a UserInputError naming it."""
+    parts, _value = parse_override(text)
+    key = ".".join(parts)
+    if parts[0] == "executor":
+        return None
+    if parts[0] == "to" and len(parts) == 2 and parts[1] in EVALUATION_TO_KEYS:
+        return parts[1]
+    allowed = [f"to.{k}" for k in EVALUATION_TO_KEYS]
+    unknown = parts[0] == "to" and (len(parts) != 2 or parts[1] not in SCHEMA["to"])
+    why = (
+        f"not a TO setting{suggest(key, allowed)}" if unknown else "a run directory's configuration is fixed"
+    )
+    raise UserInputError(
+        f"--set {key}: {why}; an evaluation may set only executor.* and {', '.join(allowed)}"
+    )
 
 
 def _holds_files(folder: Path) -> bool:
@@ -66,7 +104,11 @@ class RunDir:
     ) -> None:
         self.path = Path(path)
         self.resolved = resolved
+        # config.yaml's configuration, which the checkpoints were written for: ``resolved`` less an
+        # evaluation's overrides (use_overrides).
+        self.stored = resolved
         self.settings = settings
+        self.to_overrides: dict[str, Any] = {}
         self.layout = layout or StoredLayout()
         self._lock = DirectoryLock(self.path / LOCK_FILE)
         self._created = False  # whether this object made the folder (remove() deletes it then)
@@ -174,23 +216,27 @@ class RunDir:
     def write_config(self, settings: Settings) -> None:
         """Store changed settings (on resume only keys outside the configuration hash change)."""
         self.settings = settings
-        self.resolved = settings.to_dict()
+        self.resolved = self.stored = settings.to_dict()
         dump_config(stored_form(self.resolved, self.layout), self.config_path)
 
-    def use_executor(self, overrides: list[str]) -> None:
-        """Run this invocation's TO elsewhere: ``executor.*`` overrides (``--set``) applied in memory,
-        never stored; any other key is refused, a run's configuration being fixed."""
-        for text in overrides:
-            key = text.split("=", 1)[0].strip()
-            if not key.startswith("executor."):
-                raise UserInputError(
-                    "--set applies to a CONFIG; a run directory's configuration is fixed except where "
-                    f"TO runs (executor.*), got {key}"
-                )
+    def use_overrides(self, overrides: list[str]) -> None:
+        """This invocation's ``--set`` overrides, applied in memory and never stored: where TO runs
+        (``executor.*``) and how each problem is solved (``to.KEY`` of :data:`EVALUATION_TO_KEYS`).
+
+        Any other key is refused, a run's configuration being fixed; a bad value is a ``ConfigError``
+        naming the key. The ``to`` keys given are in :attr:`to_overrides`; the checkpoints are still
+        checked against the stored configuration.
+        """
+        given = [_evaluation_key(text) for text in overrides]
         if not overrides:
             return
-        self.settings = resolve_settings(apply_overrides(self.resolved, overrides), str(self.config_path))
+        try:  # the values are checked as a configuration's; a bad one is named as the --set it came from
+            self.settings = resolve_settings(apply_overrides(self.resolved, overrides), "--set")
+        except ConfigError as exc:
+            raise UserInputError(f"--set {exc.key}: {exc.message}") from None
         self.resolved = self.settings.to_dict()
+        to = self.resolved["to"]
+        self.to_overrides = {k: to[k] for k in dict.fromkeys(k for k in given if k is not None)}
         self.__dict__.pop("loaded", None)  # the cached_property's slot: rebuilt with these settings
 
     # -- what it holds -----------------------------------------------------------------------------
@@ -241,13 +287,13 @@ class RunDir:
 
     @property
     def config_hash(self) -> str:
-        """:func:`run_config_hash` of the resolved configuration (what new checkpoints carry)."""
-        return run_config_hash(self.resolved)
+        """:func:`run_config_hash` of the stored configuration (what new checkpoints carry)."""
+        return run_config_hash(self.stored)
 
     def accepts_hash(self, digest: str) -> bool:
         """Whether a checkpoint's configuration hash is this run's (or, for a run of an earlier
         layout, the hash its release gave it)."""
-        return digest == self.config_hash or digest in earlier_hashes(self.resolved, self.layout)
+        return digest == self.config_hash or digest in earlier_hashes(self.stored, self.layout)
 
     @cached_property
     def loaded(self) -> LoadedConfig:

@@ -10,8 +10,8 @@ import typer
 from rich.table import Table
 
 from cacto_cli.commands._app import app, run_command, table_console
-from cacto_cli.commands.options import parse_state
-from cacto_cli.commands.render import format_value
+from cacto_cli.commands.options import RUN_SET_HELP, parse_state
+from cacto_cli.commands.render import format_value, overrides_line
 from cacto_cli.progress import set_verbose
 from cacto_cli.run_dir import RunDir
 
@@ -31,7 +31,7 @@ def _evaluate(
     from cacto_cli.evaluation.evaluate import evaluate_run
 
     run = RunDir.open(run_dir)
-    run.use_executor(list(overrides or []))
+    run.use_overrides(list(overrides or []))
     names = tuple(run.loaded.system.state_names) if x0 else ()
     states = [parse_state(text, names) for text in x0] if x0 else None
     return evaluate_run(run, checkpoint, states, workers, out)
@@ -74,9 +74,7 @@ def evaluate_command(
     workers: int | None = typer.Option(
         None, "--workers", help="TO worker processes (default: executor.workers)."
     ),
-    overrides: list[str] = typer.Option(
-        None, "--set", help="Where TO runs: executor.KEY=VALUE (repeatable), e.g. executor.kind=ray."
-    ),
+    overrides: list[str] = typer.Option(None, "--set", help=RUN_SET_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the results and file paths as JSON."),
     out: Path | None = typer.Option(
         None, "--out", help="Output directory (default RUN_DIR/eval/<checkpoint>/evaluate/)."
@@ -93,6 +91,10 @@ def evaluate_command(
     Writes evaluate.csv, evaluate.json and trajectories.png (over the cost landscape with the obstacles);
     for a 1-D system also value.png (critic V vs the TO cost-to-go), value_gradient.png (critic ∂V/∂x vs
     the DDP V_x(0)), policy.png (π(x, 0)) and toy.csv over a fine x grid.
+
+    --set to.KEY=VALUE solves with other TO settings than the run's (a time or iteration limit, a
+    tolerance, the solver; nothing the networks learned from): evaluate.json names them under
+    to_overrides and the default folder becomes evaluate_to.KEY=VALUE/.
     """
     set_verbose(verbose)
     outcome = run_command(_evaluate, run_dir, checkpoint, list(x0 or []), workers, out, list(overrides or []))
@@ -101,4 +103,7 @@ def evaluate_command(
         return
     console = table_console()
     console.print(evaluate_table(outcome))
+    note = overrides_line(outcome.to_overrides)
+    if note is not None:
+        console.print(note, highlight=False)
     console.print(f"wrote {len(outcome.files)} files to {outcome.out_dir}", highlight=False)

@@ -18,12 +18,17 @@ from rich.table import Table
 
 from cacto_cli.commands._app import app, run_command, table_console
 from cacto_cli.commands.options import parse_fix, parse_labels
-from cacto_cli.commands.render import failure_cell, format_value, summary_table
+from cacto_cli.commands.render import failure_cell, format_value, overrides_line, summary_table
 from cacto_cli.config import load_config
 from cacto_cli.errors import UserInputError
 from cacto_cli.evaluation.grid import GridSpec, check_warm_start
 from cacto_cli.progress import set_verbose
-from cacto_cli.run_dir import RunDir
+from cacto_cli.run_dir import EVALUATION_TO_KEYS, RunDir
+
+GRID_SET_HELP = (
+    "Override a key of a CONFIG: KEY=VALUE (repeatable); of a run directory only executor.* and "
+    f"to.KEY, KEY one of {', '.join(EVALUATION_TO_KEYS)}."
+)
 
 if TYPE_CHECKING:
     from cacto_cli.evaluation.model import CompareOutcome, ConfigGridOutcome, CurveOutcome, RunGridOutcome
@@ -145,7 +150,7 @@ def grid_eval_targets(
         groups = _compare_groups(targets, labels)
         for members in groups.values():
             for member in members:
-                member.use_executor(list(overrides or []))
+                member.use_overrides(list(overrides or []))
         first = next(iter(groups.values()))[0]
         fixed = parse_fix(fix, tuple(first.loaded.system.state_names)) if fix else {}
         return compare_runs(
@@ -166,7 +171,7 @@ def grid_eval_targets(
             path, region, warm_start or "naive", mesh, fix, workers, overrides, out_dir, progress
         )
     run = RunDir.open(path)
-    run.use_executor(list(overrides or []))
+    run.use_overrides(list(overrides or []))
     grid = GridSpec(region, mesh, parse_fix(fix, tuple(run.loaded.system.state_names)))
     if all_checkpoints:
         if checkpoint is not None:
@@ -317,7 +322,9 @@ def grid_eval_command(
         None, "--workers", help="TO worker processes (default: executor.workers)."
     ),
     overrides: list[str] = typer.Option(
-        None, "--set", help="Override a key of a CONFIG (of a run: executor.* only): KEY=VALUE."
+        None,
+        "--set",
+        help=GRID_SET_HELP,
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the summary and file paths as JSON."),
     out: Path | None = typer.Option(
@@ -346,6 +353,11 @@ def grid_eval_command(
     the per-point improvement; --all-checkpoints gives the learning curve (mean cost vs TO episodes,
     results cached in RUN_DIR/eval/cache/); --compare RUN_A RUN_B ... the median and quartiles across
     runs per group (default groups: the runs' training.k_s).
+
+    On a run directory, --set to.KEY=VALUE solves with other TO settings than the run's (a time or
+    iteration limit, a tolerance, the solver; nothing the networks learned from): the results are
+    cached apart from the run's own, summary.json and the JSON files name them under to_overrides, and
+    the default output names end in _to.KEY=VALUE.
     """
     set_verbose(verbose)
     outcome = run_command(
@@ -372,7 +384,17 @@ def grid_eval_command(
     console = table_console()
     for table in _tables(outcome):
         console.print(table)
+    note = _overrides_note(outcome)
+    if note is not None:
+        console.print(note, highlight=False)
     console.print(_written(outcome), highlight=False)
+
+
+def _overrides_note(outcome: GridEvalOutcome) -> str | None:
+    """The line naming a run's TO overrides (on a CONFIG, --set is the configuration's own)."""
+    from cacto_cli.evaluation.model import ConfigGridOutcome
+
+    return None if isinstance(outcome, ConfigGridOutcome) else overrides_line(outcome.to_overrides)
 
 
 def _tables(outcome: GridEvalOutcome) -> list[Table]:

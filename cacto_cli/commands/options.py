@@ -14,6 +14,14 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.errors import UserInputError
+from cacto_cli.run_dir import EVALUATION_TO_KEYS
+
+# What ``--set`` may change in an evaluation of a run directory (``RunDir.use_overrides``).
+RUN_SET_HELP = (
+    "For this evaluation only (repeatable): executor.KEY=VALUE (where TO runs) or to.KEY=VALUE, KEY one of "
+    + ", ".join(EVALUATION_TO_KEYS)
+    + " (named in the outputs and the cache key)."
+)
 
 
 def parse_state(text: str | Any, names: tuple[str, ...], option: str = "--x0") -> np.ndarray:

@@ -18,6 +18,15 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
+def overrides_line(to_overrides: dict[str, Any]) -> str | None:
+    """The printed line naming an evaluation's TO overrides, None without any."""
+    if not to_overrides:
+        return None
+    from cacto_cli.evaluation.grid import override_texts
+
+    return "TO settings set for this evaluation (--set): " + ", ".join(override_texts(to_overrides))
+
+
 def failure_cell(summary: dict[str, Any]) -> str:
     """'3' or '3 (1 timeout, 2 diverged)': the failures of a grid summary and which were which."""
     kinds = [

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from cacto_cli.evaluation.comparison import fallback_summary, improvement
-from cacto_cli.evaluation.grid import GridSpec, safe_name
+from cacto_cli.evaluation.grid import GridSpec, overrides_note, overrides_tag, safe_name
 from cacto_cli.evaluation.model import CompareOutcome, CurveOutcome, CurvePoint, naive_as_fallback
 from cacto_cli.evaluation.outputs import write_compare, write_learning_curve
 from cacto_cli.evaluation.run_eval import LazyPool, naive_grid, policy_grid
@@ -97,10 +97,11 @@ def learning_curve_run(
     ``shared``: an open pool to solve on.
     """
     points = learning_curve(run, grid, workers, progress, updates, shared)
-    stem = f"learning_curve_{safe_name(grid.region)}{grid.tag}"
+    stem = f"learning_curve_{safe_name(grid.region)}{grid.tag}{overrides_tag(run.to_overrides)}"
     out = Path(out_dir) if out_dir is not None else run.eval_dir
-    title = f"{run.name}: {grid.region} region mean cost vs TO episodes"
-    return CurveOutcome(points, write_learning_curve(points, out, stem, title))
+    title = f"{run.name}: {grid.region} region mean cost vs TO episodes{overrides_note(run.to_overrides)}"
+    files = write_learning_curve(points, out, stem, title, run.to_overrides)
+    return CurveOutcome(points, files, dict(run.to_overrides))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -217,11 +218,14 @@ def compare_runs(
 
     ``checkpoints_of``: the checkpoints (numbers of updates) to evaluate of each run (default: all).
     """
+    overrides: dict[str, Any] = {}
     for members in groups.values():
         for run in members:
             grid.check(run.loaded, str(run.path))
             run.require_checkpoints()
-    out = ensure_dir(Path(out_dir) if out_dir is not None else Path(f"compare_{safe_name(grid.region)}"))
+            overrides.update(run.to_overrides)
+    default_out = Path(f"compare_{safe_name(grid.region)}{overrides_tag(overrides)}")
+    out = ensure_dir(Path(out_dir) if out_dir is not None else default_out)
     curves: dict[str, list[list[CurvePoint]]] = {}
     for group, members in groups.items():
         curves[group] = [
@@ -231,7 +235,7 @@ def compare_runs(
             for run in members
         ]
     rows = compare_rows(curves)
-    title = f"{grid.region} region mean cost: median and quartiles across runs"
+    title = f"{grid.region} region mean cost: median and quartiles across runs{overrides_note(overrides)}"
     files = write_compare(rows, out, title)
     paths = {name: [run.path for run in members] for name, members in groups.items()}
-    return CompareOutcome(grid.region, paths, curves, rows, files)
+    return CompareOutcome(grid.region, paths, curves, rows, files, overrides)

@@ -20,6 +20,7 @@ from cacto_cli.contracts import System
 from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.evaluation.comparison import outcome_of
 from cacto_cli.evaluation.figures import plot_rollouts
+from cacto_cli.evaluation.grid import overrides_tag
 from cacto_cli.evaluation.model import EvaluateOutcome
 from cacto_cli.evaluation.outputs import write_columns_csv, write_evaluate_csv, write_json
 from cacto_cli.evaluation.toy_figures import plot_toy_gradient, plot_toy_policy, plot_toy_value
@@ -148,7 +149,8 @@ def evaluate_run(
 ) -> EvaluateOutcome:
     """Evaluate a checkpoint's policy from the configured (or given) initial states; write the outputs.
 
-    The default output folder is ``RUN_DIR/eval/<checkpoint>/evaluate/``.
+    The default output folder is ``RUN_DIR/eval/<checkpoint>/evaluate/`` (``evaluate_to.KEY=VALUE/``
+    with TO settings overridden, :meth:`RunDir.use_overrides`).
     """
     single_threaded_torch()
     loaded = run.loaded
@@ -157,14 +159,17 @@ def evaluate_run(
     count = resolve_workers(loaded.settings.executor, workers)
     run.require_checkpoints()
     chosen = run.load_policy(run.select(checkpoint))
-    out = ensure_dir(Path(out_dir) if out_dir is not None else run.eval_dir / chosen.name / "evaluate")
+    default_out = run.eval_dir / chosen.name / f"evaluate{overrides_tag(run.to_overrides)}"
+    out = ensure_dir(Path(out_dir) if out_dir is not None else default_out)
     problem = OptimalControlProblem(system, loaded.cost)
     horizon = system.horizon
     warm = PolicyWarmStart(chosen.actor, problem, 0, horizon)
     with make_executor(loaded.problem_spec, loaded.settings.executor, count, progress) as pool:
         policy, naive = _solve_pair(pool, states, warm, horizon, "evaluate", with_vx=False)
         assert warm.states is not None and warm.controls is not None
-        rollout_states, costs = warm.states, rollout_costs(problem, warm.states, warm.controls)
+        # Kept now: the toy figures roll the policy out again, over their own grid, with ``warm``.
+        rollout_states, rollout_controls = warm.states, warm.controls
+        costs = rollout_costs(problem, rollout_states, rollout_controls)
         outcome = EvaluateOutcome(
             run.path,
             chosen,
@@ -180,6 +185,7 @@ def evaluate_run(
                 for p, n in zip(policy, naive, strict=True)
             ],
             out,
+            to_overrides=dict(run.to_overrides),
         )
         if system.n == 1:
             outcome.files.update(toy_figures(outcome, loaded, pool, warm, toy_points))
@@ -200,9 +206,10 @@ def evaluate_run(
     )
     from cacto_cli.visuals.time_plots import evaluation_time_plots
 
-    assert warm.controls is not None
-    outcome.files.update(evaluation_time_plots(system, problem, chosen.critic, rollout_states, warm.controls,
-                                               policy, naive, out, chosen.name))  # fmt: skip
+    time_plots = evaluation_time_plots(
+        system, problem, chosen.critic, rollout_states, rollout_controls, policy, naive, out, chosen.name
+    )
+    outcome.files.update(time_plots)
     outcome.files["csv"] = write_evaluate_csv(out / "evaluate.csv", system.state_names, outcome.rows())
     # The JSON summary lists itself among the files, so its path is recorded before it is written.
     outcome.files["json"] = out / "evaluate.json"

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable, Mapping
 from contextlib import nullcontext
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -79,6 +79,22 @@ def safe_name(text: str) -> str:
     import re
 
     return re.sub(r"[^A-Za-z0-9_.=-]", "_", text)
+
+
+def override_texts(to_overrides: Mapping[str, Any]) -> list[str]:
+    """The TO overrides of an evaluation as ``to.KEY=VALUE`` texts, in the order given."""
+    return [f"to.{k}={v:g}" if isinstance(v, float) else f"to.{k}={v}" for k, v in to_overrides.items()]
+
+
+def overrides_tag(to_overrides: Mapping[str, Any]) -> str:
+    """'' without TO overrides, else e.g. ``_to.max_iter=1``: an evaluation with other TO settings
+    writes its default outputs beside those of the run's own, not over them."""
+    return "".join(f"_{safe_name(text)}" for text in override_texts(to_overrides))
+
+
+def overrides_note(to_overrides: Mapping[str, Any]) -> str:
+    """'' without TO overrides, else e.g. `` (to.max_iter=1)``, for a title."""
+    return f" ({', '.join(override_texts(to_overrides))})" if to_overrides else ""
 
 
 def region_horizon(system: System, t0: float) -> int:

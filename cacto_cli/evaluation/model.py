@@ -87,10 +87,16 @@ class CurveOutcome:
 
     points: list[CurvePoint]
     files: dict[str, Path]
+    # The run's TO settings this evaluation changed (``--set to.KEY=VALUE``), by key.
+    to_overrides: dict[str, Any] = field(default_factory=dict)
 
     def record(self) -> dict[str, Any]:
         """JSON summary."""
-        return {"points": [p.row() for p in self.points], "files": _files(self.files)}
+        return {
+            "points": [p.row() for p in self.points],
+            "to_overrides": self.to_overrides,
+            "files": _files(self.files),
+        }
 
 
 @dataclass
@@ -102,6 +108,8 @@ class CompareOutcome:
     curves: dict[str, list[list[CurvePoint]]]
     rows: list[dict[str, Any]]
     files: dict[str, Path]
+    # The TO settings this comparison changed in every run (``--set to.KEY=VALUE``), by key.
+    to_overrides: dict[str, Any] = field(default_factory=dict)
 
     def record(self) -> dict[str, Any]:
         """JSON summary."""
@@ -112,6 +120,7 @@ class CompareOutcome:
                 1 for runs in self.curves.values() for points in runs for p in points if not p.cached
             ),
             "rows": self.rows,
+            "to_overrides": self.to_overrides,
             "files": _files(self.files),
         }
 
@@ -160,6 +169,8 @@ class RunGridOutcome:
     files: dict[str, Path] = field(default_factory=dict)
     # With both warm starts: the policy's costs, the naive ones where the policy's failed.
     fallback: dict[str, Any] | None = None
+    # The run's TO settings this evaluation changed (``--set to.KEY=VALUE``), by key.
+    to_overrides: dict[str, Any] = field(default_factory=dict)
 
     def record(self) -> dict[str, Any]:
         """The JSON summary (also written as summary.json)."""
@@ -191,6 +202,7 @@ class RunGridOutcome:
             "policy_with_fallback": self.fallback,
             "rollout": rollout,
             "improvement": self.improvement,
+            "to_overrides": self.to_overrides,
             "files": _files(self.files),
         }
 
@@ -216,6 +228,8 @@ class EvaluateOutcome:
     outcomes: list[str]
     out_dir: Path
     files: dict[str, Path] = field(default_factory=dict)
+    # The run's TO settings this evaluation changed (``--set to.KEY=VALUE``), by key.
+    to_overrides: dict[str, Any] = field(default_factory=dict)
 
     def rows(self) -> list[dict[str, Any]]:
         """One row per initial state."""
@@ -252,5 +266,6 @@ class EvaluateOutcome:
             "horizon": self.horizon,
             "mean": {k: mean(k) for k in ("rollout_cost", "to_policy_cost", "to_naive_cost")},
             "states": rows,
+            "to_overrides": self.to_overrides,
             "files": _files(self.files),
         }

@@ -123,9 +123,14 @@ def write_comparison_csv(
 
 
 def write_learning_curve(
-    points: Sequence[CurvePoint], out_dir: Path, stem: str, title: str
+    points: Sequence[CurvePoint],
+    out_dir: Path,
+    stem: str,
+    title: str,
+    to_overrides: Mapping[str, Any] | None = None,
 ) -> dict[str, Path]:
-    """``{stem}.csv``, ``{stem}.json`` and the ``{stem}.png`` figure of a learning curve."""
+    """``{stem}.csv``, ``{stem}.json`` and the ``{stem}.png`` figure of a learning curve;
+    ``to_overrides``: the run's TO settings the evaluation changed (named in the JSON)."""
     ensure_dir(out_dir)
     paths = {"csv": out_dir / f"{stem}.csv", "json": out_dir / f"{stem}.json", "png": out_dir / f"{stem}.png"}
     rows = [p.row() for p in points]
@@ -134,7 +139,10 @@ def write_learning_curve(
         writer.writeheader()
         for row in rows:
             writer.writerow({k: csv_value(v) for k, v in row.items()})
-    atomic_write_text(paths["json"], json.dumps({"title": title, "points": rows}, indent=2))
+    document: dict[str, Any] = {"title": title, "points": rows}
+    if to_overrides:
+        document["to_overrides"] = dict(to_overrides)
+    atomic_write_text(paths["json"], json.dumps(document, indent=2))
     plot_learning_curve(points, paths["png"], title)
     return paths
 

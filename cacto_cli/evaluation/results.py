@@ -45,6 +45,8 @@ class GridResult:
     summary: dict[str, Any]
     cost: Cost | None = field(default=None, repr=False)
     solutions: list[tuple[np.ndarray, np.ndarray]] | None = field(default=None, repr=False)
+    # The run's TO settings this evaluation changed (``--set to.KEY=VALUE``), by key.
+    to_overrides: dict[str, Any] = field(default_factory=dict)
 
     @property
     def points(self) -> int:
@@ -120,7 +122,7 @@ def grid_record(result: GridResult) -> dict[str, Any]:
                 "time_s": float(result.times[i]),
             }
         )
-    return {
+    record: dict[str, Any] = {
         "config": result.config_path,
         "system": result.system,
         "cost": result.cost_name,
@@ -137,6 +139,9 @@ def grid_record(result: GridResult) -> dict[str, Any]:
         "summary": result.summary,
         "points": points,
     }
+    if result.to_overrides:  # only then: the record of a grid with the run's own settings is unchanged
+        record["to_overrides"] = dict(result.to_overrides)
+    return record
 
 
 def result_from_record(
@@ -169,4 +174,5 @@ def result_from_record(
         wall_time=float(record["wall_time_s"]),
         summary=dict(record["summary"]),
         cost=cost,
+        to_overrides=dict(record.get("to_overrides", {})),
     )

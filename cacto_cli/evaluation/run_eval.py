@@ -19,7 +19,14 @@ import numpy as np
 from cacto_cli.evaluation.cache import GridCache, cache_key
 from cacto_cli.evaluation.comparison import fallback_costs, fallback_summary, improvement, point_outcomes
 from cacto_cli.evaluation.figures import plot_difference, plot_rollouts
-from cacto_cli.evaluation.grid import GridSpec, check_warm_start, evaluate_grid, region_horizon, safe_name
+from cacto_cli.evaluation.grid import (
+    GridSpec,
+    check_warm_start,
+    evaluate_grid,
+    overrides_tag,
+    region_horizon,
+    safe_name,
+)
 from cacto_cli.evaluation.model import RunGridOutcome
 from cacto_cli.evaluation.outputs import write_comparison_csv, write_grid_outputs, write_json
 from cacto_cli.evaluation.pool import LazyPool
@@ -41,10 +48,19 @@ def naive_grid(
     key = cache_key(loaded, grid, "naive")
     entry = cache.read(key, "naive") if use_cache else None
     if entry is not None:
-        return cache.result(entry), True
-    result = evaluate_grid(loaded, grid, None, pool.workers, "naive", pool.progress, pool.get())
+        return _with_overrides(cache.result(entry), run), True
+    result = _with_overrides(
+        evaluate_grid(loaded, grid, None, pool.workers, "naive", pool.progress, pool.get()), run
+    )
     cache.write(key, "naive", result, {"checkpoint": None})
     return result, False
+
+
+def _with_overrides(result: GridResult, run: RunDir) -> GridResult:
+    """``result`` naming this call's TO overrides: a cached entry is found by the settings it was
+    solved with, which other overrides (or none) may give too."""
+    result.to_overrides = dict(run.to_overrides)
+    return result
 
 
 def policy_grid(
@@ -57,13 +73,15 @@ def policy_grid(
     entry = cache.read(key, checkpoint.name) if use_cache else None
     if entry is not None:
         costs = np.array([math.nan if c is None else float(c) for c in entry["rollout_costs"]])
-        return PolicyGrid(cache.result(entry), costs, None, True)
+        return PolicyGrid(_with_overrides(cache.result(entry), run), costs, None, True)
     spec = grid.check(loaded)
     horizon = region_horizon(loaded.system, spec.t0)
     t0_step = loaded.system.horizon - horizon
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     warm = PolicyWarmStart(checkpoint.actor, problem, t0_step, horizon)
-    result = evaluate_grid(loaded, grid, warm, pool.workers, "policy", pool.progress, pool.get())
+    result = _with_overrides(
+        evaluate_grid(loaded, grid, warm, pool.workers, "policy", pool.progress, pool.get()), run
+    )
     costs = warm.costs()
     extra = {"checkpoint": checkpoint.info(), "rollout_costs": [finite_or_none(c) for c in costs]}
     cache.write(key, checkpoint.name, result, extra)
@@ -105,7 +123,8 @@ def grid_eval_run(
         run.require_checkpoints()
         chosen = run.load_policy(run.select(checkpoint))
     folder = "naive" if chosen is None else chosen.name
-    default_out = run.eval_dir / folder / f"{safe_name(grid.region)}{grid.tag}"
+    name = f"{safe_name(grid.region)}{grid.tag}{overrides_tag(run.to_overrides)}"
+    default_out = run.eval_dir / folder / name
     out = Path(out_dir) if out_dir is not None else default_out
     naive: GridResult | None = None
     naive_cached = False
@@ -123,6 +142,7 @@ def grid_eval_run(
     outcome = RunGridOutcome(
         run.path, grid.region, warm_start, chosen, naive, naive_cached, policy, gain, ensure_dir(out)
     )
+    outcome.to_overrides = dict(run.to_overrides)
     outcome.fallback = fallback
     if naive is not None:
         for kind, path in write_grid_outputs(naive, out, "grid_naive").items():
