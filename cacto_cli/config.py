@@ -362,6 +362,10 @@ def resolve_settings(
         if not isinstance(raw, dict):
             raise ConfigError(source, section, "expected a mapping")
         sections[section] = resolve_section(section, raw, source)
+    hessian, solver = sections["to"]["hessian"], sections["to"]["solver"]
+    if hessian != "exact" and solver != "ipopt":
+        # CasADi's fatrop interface derives the exact Hessian itself and accepts no other.
+        raise ConfigError(source, "to.hessian", f"{hessian} needs to.solver: ipopt (got {solver})")
     return Settings.from_dict({"system": plugins["system"].to_dict(), "cost": plugins["cost"].to_dict(),
                                "task": task, **sections}, source)  # fmt: skip
 

@@ -37,6 +37,7 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "cache_dir": "",
         "fallback": "naive",
         "warm_start_limit": 10.0,
+        "hessian": "exact",
     },
     "training": {
         "e_update": 200,

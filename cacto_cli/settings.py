@@ -84,6 +84,11 @@ class TOSettings:
         "auto: when a C compiler exists)",
     )
     cache_dir: str = setting("", "where compiled NLP functions are cached (empty: $XDG_CACHE_HOME/cacto)")
+    hessian: Literal["exact", "gauss-newton", "limited-memory"] = setting(
+        "exact",
+        "second derivatives of a solve: exact (of the Lagrangian), gauss-newton (of the cost only, "
+        "IPOPT) or limited-memory (IPOPT's L-BFGS)",
+    )
     fallback: Literal["naive", "none"] = setting(
         "naive", "training: re-solve failed warm-started problems from the naive warm start"
     )

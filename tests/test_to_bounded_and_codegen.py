@@ -106,18 +106,19 @@ def test_codegen_matches_interpreted_and_is_cached_by_shape(tmp_path: Path, solv
     assert not (tmp_path / "to-codegen").exists()  # off compiles nothing
     compiled = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 12)
     objects = sorted((tmp_path / "to-codegen").glob("*.o"))
-    assert len(objects) == 1  # one shape, one object file
+    assert objects  # the stage's functions and the derivatives the solver asked for
     assert compiled.status == interpreted.status and compiled.success
     assert compiled.total_cost == pytest.approx(interpreted.total_cost, rel=1e-6)
     np.testing.assert_allclose(compiled.states, interpreted.states, atol=1e-6)
-    # Another optimizer (as another process would) reuses the object; another horizon adds one.
-    stamp = objects[0].stat().st_mtime_ns
+    # Another optimizer (as another process would) reuses the objects, and so does another
+    # horizon: the compiled functions are those of one stage.
+    stamps = [path.stat().st_mtime_ns for path in objects]
     again = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 12)
     assert again.total_cost == compiled.total_cost
-    assert sorted((tmp_path / "to-codegen").glob("*.o")) == objects
-    assert objects[0].stat().st_mtime_ns == stamp
     other = _solve_fresh(problem, {**base, "codegen": "true"}, x0, 10)
-    assert other.success and len(list((tmp_path / "to-codegen").glob("*.o"))) == 2
+    assert other.success
+    assert sorted((tmp_path / "to-codegen").glob("*.o")) == objects
+    assert [path.stat().st_mtime_ns for path in objects] == stamps
 
 
 def test_codegen_without_a_compiler_runs_interpreted_with_one_warning(

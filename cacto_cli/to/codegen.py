@@ -93,9 +93,10 @@ def jit_options(directory: Path, compiler: str, scratch: str) -> dict[str, Any]:
     return {
         "jit": True,
         "compiler": "shell",
-        # A fixed name keeps the source (which embeds it) the same for every build of a shape.
-        "jit_name": "cacto_nlp",
-        "jit_temp_suffix": False,
+        # Each function gets a file of its own (a unique suffix); the name is not in the C source,
+        # so the cache key (the source's hash) is the same in every build of a shape.
+        "jit_name": "cacto_stage",
+        "jit_temp_suffix": True,
         "jit_cleanup": False,  # the scratch directory goes as a whole
         "jit_options": {
             "compiler": command,

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 PLUGINS = Path(__file__).resolve().parents[2] / "plugins"
-SYSTEMS = ("double_integrator", "dubins", "manipulator_3dof")
+SYSTEMS = ("double_integrator", "dubins", "manipulator_3dof", "ur5")
 
 
 def measure(config: str, horizon: int, solver: str, codegen: str, cache: str, states: int) -> dict[str, Any]:
