@@ -57,6 +57,7 @@ EVALUATION_TO_KEYS = (
     "solver",
     "print_level",
     "codegen",
+    "hessian",
     "cache_dir",
     "solver_cache_mb",
     "fallback",
