@@ -11,6 +11,7 @@ to a temporary name and renamed into place, so concurrent builds of one key are 
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import shutil
@@ -87,9 +88,11 @@ def _driver(directory: Path) -> Path:
     return path
 
 
-def jit_options(directory: Path, compiler: str, scratch: str) -> dict[str, Any]:
-    """``nlpsol`` options that compile its functions through the caching driver."""
+def jit_options(directory: Path, compiler: str) -> dict[str, Any]:
+    """Function options that compile it (and, as ``der_options``, its derivatives) through the
+    caching driver, in the process's scratch directory (:func:`in_scratch_directory`)."""
     command = f"{sys.executable} {_driver(directory)} {compiler}"
+    scratch = _scratch()
     return {
         "jit": True,
         "compiler": "shell",
@@ -97,24 +100,36 @@ def jit_options(directory: Path, compiler: str, scratch: str) -> dict[str, Any]:
         # so the cache key (the source's hash) is the same in every build of a shape.
         "jit_name": "cacto_stage",
         "jit_temp_suffix": True,
-        "jit_cleanup": False,  # the scratch directory goes as a whole
+        "jit_cleanup": False,  # the scratch directory goes as a whole, at exit
         "jit_options": {
             "compiler": command,
             "flags": list(FLAGS),
             "directory": scratch + os.sep,
-            "cleanup": False,  # the scratch directory goes as a whole
+            "cleanup": False,
         },
     }
 
 
+_SCRATCH: dict[int, str] = {}  # by process id: a forked child makes its own
+
+
+def _scratch() -> str:
+    """One private working directory per process for the C sources CasADi writes, removed at exit."""
+    pid = os.getpid()
+    if pid not in _SCRATCH or not os.path.isdir(_SCRATCH[pid]):
+        _SCRATCH[pid] = tempfile.mkdtemp(prefix="cacto-jit-")
+        atexit.register(shutil.rmtree, _SCRATCH[pid], True)
+    return _SCRATCH[pid]
+
+
 @contextlib.contextmanager
-def scratch_directory() -> Iterator[str]:
-    """A private working directory for one build: CasADi writes the C source into the current
-    directory under the fixed name, so concurrent builds each get their own."""
+def in_scratch_directory() -> Iterator[str]:
+    """Run the block in the scratch directory: CasADi writes a compiled function's C source into the
+    current directory (under a unique name)."""
     previous = os.getcwd()
-    with tempfile.TemporaryDirectory(prefix="cacto-jit-") as scratch:
-        os.chdir(scratch)
-        try:
-            yield scratch
-        finally:
-            os.chdir(previous)
+    scratch = _scratch()
+    os.chdir(scratch)
+    try:
+        yield scratch
+    finally:
+        os.chdir(previous)

@@ -107,6 +107,14 @@ class TrajectoryOptimizer:
         self.problem = problem
         self.options = to_settings(to_options)
         self.solvers: SolverCache[_Solver] = SolverCache(self.options.solver_cache_mb * 2**20)
+        # Compiled once per optimizer (to.codegen): the stage's functions do not depend on the horizon.
+        self.stage: StageFunctions | None = None
+
+    def prepare(self) -> None:
+        """Compile the stage functions and the derivatives the solver takes (``to.codegen``) now,
+        so no solve pays for it: a TO worker does this before it says it is ready."""
+        if self.options.codegen != "false" and self.stage is None:
+            self._build(1, False)
 
     @property
     def cached_horizons(self) -> list[int]:
@@ -151,7 +159,7 @@ class TrajectoryOptimizer:
             nlp = {"x": ca.vertcat(ca.vec(stages), x_last), "p": x_init, "f": objective, "g": g}
             return nlp, self._solver_settings(h, warm_multipliers, expand=not stage.compiled)
 
-        function = _nlpsol(f"to_h{h}", opts, problem, nlp_for)
+        function, self.stage = _nlpsol(f"to_h{h}", opts, problem, nlp_for, self.stage)
         size = (n + m) * h + n
         lbx = np.full(size, -np.inf)
         ubx = np.full(size, np.inf)
@@ -185,6 +193,8 @@ class TrajectoryOptimizer:
             elif opts.hessian == "gauss-newton":
                 settings["hess_lag"] = _cost_hessian(problem, h)
         else:
+            if opts.hessian != "exact":  # also checked when a configuration is loaded
+                raise UserInputError(f"to.hessian: {opts.hessian} needs to.solver: ipopt (got fatrop)")
             settings["structure_detection"] = "auto"
             settings["equality"] = [True] * ((h + 1) * n)
             # fatrop in the CasADi wheel names IPOPT's acceptable_tol "tol_acceptable"; it has no
@@ -479,25 +489,28 @@ def _nlpsol(
     opts: TOSettings,
     problem: OptimalControlProblem,
     nlp_for: Callable[[StageFunctions], tuple[dict[str, Any], dict[str, Any]]],
-) -> ca.Function:
+    stage: StageFunctions | None,
+) -> tuple[ca.Function, StageFunctions | None]:
     """``nlpsol`` over the NLP that ``nlp_for`` builds from interpreted or (``to.codegen``)
-    compiled stage functions."""
-    compiler = codegen.find_compiler() if opts.codegen != "false" else None
-    if opts.codegen == "true" and compiler is None:
-        _warn_once("to.codegen: true, but no C compiler (cc, gcc or $CC) was found; TO runs interpreted")
+    compiled stage functions; returns it with the compiled stage functions to reuse (``stage``:
+    those of an earlier build, whose derivatives CasADi keeps, so a new horizon compiles little)."""
     interpreted = StageFunctions(problem, problem.terminal_cost)
-    if compiler is None:
-        return ca.nlpsol(name, opts.solver, *nlp_for(interpreted))
-    directory = codegen.codegen_dir(opts.cache_dir)
+    if stage is None:
+        compiler = codegen.find_compiler() if opts.codegen != "false" else None
+        if opts.codegen == "true" and compiler is None:
+            _warn_once("to.codegen: true, but no C compiler (cc, gcc or $CC) was found; TO runs interpreted")
+        if compiler is None:
+            return ca.nlpsol(name, opts.solver, *nlp_for(interpreted)), None
+        stage = _compiled_stage(problem, codegen.jit_options(codegen.codegen_dir(opts.cache_dir), compiler))
     try:
-        # The solver derives its functions while it is built: the scratch directory lives as long.
-        with codegen.scratch_directory() as scratch:
-            stage = _compiled_stage(problem, codegen.jit_options(directory, compiler, scratch))
-            return ca.nlpsol(name, opts.solver, *nlp_for(stage))
+        # CasADi writes the C source of a derivative into the current directory when the solver
+        # derives it, which may happen in any build.
+        with codegen.in_scratch_directory():
+            return ca.nlpsol(name, opts.solver, *nlp_for(stage)), stage
     except (OSError, RuntimeError) as exc:
         first = " ".join(str(exc).split())[:200]
         _warn_once(f"to.codegen: compiling the NLP functions failed ({first}); TO runs interpreted")
-        return ca.nlpsol(name, opts.solver, *nlp_for(interpreted))
+        return ca.nlpsol(name, opts.solver, *nlp_for(interpreted)), None
 
 
 def solve_ocp(

@@ -58,6 +58,7 @@ class ProblemWorker:
         self.problem = OptimalControlProblem(system, cost)
         to = spec.to
         self.optimizer = TrajectoryOptimizer(self.problem, to)
+        self.optimizer.prepare()  # compiling (to.codegen) is not a solve: not held to to.max_seconds
         self.warm_start_limit = to.warm_start_limit
         # With print_level > 0 the user asked for the solver's own output: leave it alone.
         self.capture = NativeOutputCapture() if to.print_level == 0 else None

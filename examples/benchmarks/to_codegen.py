@@ -42,7 +42,8 @@ def measure(config: str, horizon: int, solver: str, codegen: str, cache: str, st
     from cacto_cli.problem import OptimalControlProblem
     from cacto_cli.to.engine import TrajectoryOptimizer
 
-    loaded = load_config(PLUGINS / f"{config}.yaml", [f"task.horizon={horizon}"])
+    loaded = load_config(PLUGINS / f"{config}.yaml", [f"task.horizon={horizon}"] if horizon else [])
+    horizon = loaded.system.horizon
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     to = {**loaded.data["to"], "solver": solver, "codegen": codegen, "cache_dir": cache}
     optimizer = TrajectoryOptimizer(problem, to)
@@ -58,7 +59,10 @@ def measure(config: str, horizon: int, solver: str, codegen: str, cache: str, st
         solves.append(result.wall_time)
         costs.append(result.total_cost)
         statuses.append(result.status)
-    return {"build": build, "solves": solves, "costs": costs, "statuses": statuses}
+    started = time.perf_counter()
+    optimizer.solver_for(horizon - 1)  # what training pays for each further horizon
+    another = time.perf_counter() - started
+    return {"build": build, "another": another, "solves": solves, "costs": costs, "statuses": statuses}
 
 
 def in_fresh_process(*args: str) -> dict[str, Any]:
@@ -71,7 +75,7 @@ def in_fresh_process(*args: str) -> dict[str, Any]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--horizon", type=int, default=30)
+    parser.add_argument("--horizon", type=int, default=0, help="0: each config's own horizon T")
     parser.add_argument("--solver", choices=["fatrop", "ipopt"], default="fatrop")
     parser.add_argument("--systems", nargs="*", default=list(SYSTEMS), choices=SYSTEMS)
     parser.add_argument("--states", type=int, default=10)
@@ -82,10 +86,11 @@ def main() -> None:
         print(json.dumps(measure(config, int(horizon), solver, codegen, cache, int(states))))
         return
     print(f"# {platform.node()} {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
-    print(f"# horizon {args.horizon}, solver {args.solver}, {args.states} seeded states; times in seconds")
+    horizon = args.horizon or "T of each config"
+    print(f"# horizon {horizon}, solver {args.solver}, {args.states} seeded states; times in seconds")
     print(
         "system             build:interp  compiled(1st) compiled(2nd)  2nd/1st"
-        "  solve:interp compiled  ratio  max|dcost|/cost  statuses"
+        "  H-1:interp compiled  solve:interp compiled  ratio  max|dcost|/cost  statuses"
     )
     h, s, n = str(args.horizon), args.solver, str(args.states)
     for system in args.systems:
@@ -101,7 +106,8 @@ def main() -> None:
         same = "same" if interp["statuses"] == second["statuses"] else "DIFFER"
         print(
             f"{system:18s} {interp['build']:12.2f} {first['build']:14.2f} {second['build']:13.2f}"
-            f" {second['build'] / first['build']:8.3f}  {solve_i:12.4f} {solve_c:8.4f}"
+            f" {second['build'] / first['build']:8.3f}  {interp['another']:10.2f} {second['another']:8.2f}"
+            f"  {solve_i:12.4f} {solve_c:8.4f}"
             f" {solve_i / solve_c:6.2f}  {max(diffs):15.1e}  {same}",
             flush=True,
         )
