@@ -29,6 +29,12 @@ cost:
 to:
   solver: fatrop
   tol: 1.0e-6
+  # The URDF's 200 N·m as bounds of the NLP: the cost's (u/u_max)^10 penalty is ~1e-5 per node at
+  # the limit against ~0.4 of effort, so with it alone solutions used up to 3.5x the limit.
+  control_bounds: hard
+  # One stage's dynamics and costs compiled to C (once per machine, ~6 s), so each of the 100
+  # horizons a run solves builds in milliseconds instead of ~1 s (docs/performance.md).
+  codegen: auto
   # Measured on the `joints` region: converged solves take at most ~370 iterations and 7 s on a
   # loaded 2-core machine; the few that never return are cut at 20 s instead of 60.
   max_iter: 500

@@ -26,8 +26,12 @@ cost:
   scale: 1.0e-5
 to:
   max_iter: 1000
-  # Building one solver takes ~30 s (the exact Hessian of 100 stages of the UR5's dynamics) and
-  # an iteration ~0.1-0.2 s on a loaded 2-core machine: a solve needs minutes, not the default 60 s.
+  # The URDF's torque limits as bounds of the NLP (the cost's penalty alone does not hold them).
+  control_bounds: hard
+  # One stage's dynamics and costs, with the derivatives the solver takes, compiled to C: about
+  # 2 minutes once per machine, then solves ~10x faster than interpreted (docs/performance.md).
+  codegen: auto
+  # Without a C compiler a solve runs interpreted, up to a minute or more on a loaded 2-core machine.
   max_seconds: 600.0
 training:
   # Every episode starts at t = 0, so each worker builds one solver (one per horizon length).

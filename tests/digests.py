@@ -6,7 +6,8 @@ so that a mismatch says which part moved and by how much.
 
 Regenerate (only when a change of what training computes is intended, and say so in the commit):
 
-    python tests/digests.py --write
+    python tests/digests.py --write                 # every config
+    python tests/digests.py --write ur5 dubins      # only these; the others are kept
 """
 
 from __future__ import annotations
@@ -135,12 +136,14 @@ def main(argv: list[str]) -> int:
     import torch
 
     torch.set_num_threads(1)
-    if argv != ["--write"]:
+    if argv[:1] != ["--write"] or any(name not in TINY_CONFIGS for name in argv[1:]):
         print(__doc__)
         return 2
-    recorded: dict[str, Any] = {}
+    # Only the named configs (all without names) are recorded again; the others are kept.
+    chosen = argv[1:] or list(TINY_CONFIGS)
+    recorded: dict[str, Any] = json.loads(DIGEST_FILE.read_text()) if argv[1:] else {}
     with tempfile.TemporaryDirectory() as tmp:
-        for config in TINY_CONFIGS:
+        for config in chosen:
             for mode in MODES:
                 print(f"{config} {mode}", flush=True)
                 recorded[f"{config}/{mode}"] = train_tiny(config, mode, Path(tmp) / f"{config}-{mode}")
