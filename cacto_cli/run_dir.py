@@ -9,6 +9,7 @@ the system and cost (built once, on first use), the checkpoints and the policy a
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import os
 from functools import cached_property
@@ -167,7 +168,7 @@ class RunDir:
             run.remove()
             raise
         if loaded is not None:
-            run.__dict__["loaded"] = loaded  # the cached_property's slot
+            run.__dict__["built"] = loaded  # the cached_property's slot
         return run
 
     # -- one writer at a time ----------------------------------------------------------------------
@@ -238,7 +239,7 @@ class RunDir:
         self.resolved = self.settings.to_dict()
         to = self.resolved["to"]
         self.to_overrides = {k: to[k] for k in dict.fromkeys(k for k in given if k is not None)}
-        self.__dict__.pop("loaded", None)  # the cached_property's slot: rebuilt with these settings
+        self.__dict__.pop("built", None)  # the cached_property's slot: rebuilt with these settings
 
     # -- what it holds -----------------------------------------------------------------------------
     @property
@@ -297,9 +298,32 @@ class RunDir:
         return digest == self.config_hash or digest in earlier_hashes(self.stored, self.layout)
 
     @cached_property
-    def loaded(self) -> LoadedConfig:
-        """The run's system, cost and regions, built on first use."""
+    def built(self) -> LoadedConfig:
+        """The run's system, cost and regions, built on first use, with the settings as stored."""
         return load_resolved(self.resolved, str(self.config_path), self.layout)
+
+    @property
+    def loaded(self) -> LoadedConfig:
+        """:attr:`built`, with the TO settings the run's solves use: a ``to.max_iter`` or
+        ``to.max_seconds`` of ``auto`` is the limit the run measured (its latest checkpoint's; the
+        generous first-phase limit before any), so evaluations solve as the last TO phase did."""
+        built = self.built
+        if not built.settings.to.auto_limits:
+            return built
+        latest = self.latest_checkpoint()
+        mark = (str(latest), latest.stat().st_mtime_ns if latest is not None else 0)
+        cached = self.__dict__.get("_measured")
+        if cached is not None and cached[0] == mark and cached[1] is built:
+            return cached[2]
+        record: dict[str, Any] = {}
+        if latest is not None:
+            from cacto_cli.learning.checkpoint import read_to_limits
+
+            record = read_to_limits(latest)
+        to = built.settings.to.with_limits(record.get("max_iter") or None, record.get("max_seconds") or None)
+        measured = dataclasses.replace(built, settings=dataclasses.replace(built.settings, to=to))
+        self.__dict__["_measured"] = (mark, built, measured)
+        return measured
 
     # -- checkpoints -------------------------------------------------------------------------------
     def checkpoint_path(self, updates: int) -> Path:

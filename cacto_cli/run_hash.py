@@ -38,6 +38,9 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "fallback": "naive",
         "warm_start_limit": 10.0,
         "hessian": "exact",
+        # On by default since it was introduced; it changes only solves that stop at once at a
+        # naive guess that is not a minimum, so existing runs keep their hashes and cache keys.
+        "stationary_retry": True,
     },
     "training": {
         "e_update": 200,

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import types
 import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -26,6 +27,8 @@ class FieldSpec:
     rule: Rule | None = None
     choices: tuple[str, ...] = ()
     shown_default: str = ""
+    # Words a number field takes besides numbers (``auto`` of ``to.max_iter``): kept as given.
+    keywords: tuple[str, ...] = ()
 
     @property
     def takes_booleans(self) -> bool:
@@ -48,7 +51,8 @@ class FieldSpec:
             return "named regions, see below"
         if self.kind == "str":
             return "a string"
-        return self.rule.display if self.rule is not None else ""
+        shown = self.rule.display if self.rule is not None else ""
+        return ", ".join([shown, *self.keywords]) if self.keywords else shown
 
     @property
     def default_text(self) -> str:
@@ -65,8 +69,12 @@ class FieldSpec:
         key = self.key
         if isinstance(value, bool) and self.takes_booleans:  # YAML reads true/false as booleans
             value = "true" if value else "false"
+        if isinstance(value, str) and value in self.keywords:
+            return value
         if not type_ok(value, self.kind):
             expected = "a string or true or false" if self.takes_booleans else _TYPE_NAMES[self.kind]
+            if self.keywords:
+                expected = " or ".join([expected, *self.keywords])
             raise ConfigError(source, key, f"expected {expected}, got {brief(value)}")
         if self.choices and value not in self.choices:
             hint = suggest(str(value), self.choices)
@@ -98,8 +106,24 @@ def type_ok(value: Any, kind: str) -> bool:
     return isinstance(value, expected)
 
 
+def keywords_of(annotation: Any) -> tuple[str, ...]:
+    """The words of a number field that also takes some (``int | Literal["auto"]``)."""
+    if typing.get_origin(annotation) not in (typing.Union, types.UnionType):
+        return ()
+    words: list[str] = []
+    for arg in typing.get_args(annotation):
+        if typing.get_origin(arg) is Literal:
+            words.extend(str(a) for a in typing.get_args(arg))
+    return tuple(words)
+
+
 def kind_of(annotation: Any) -> tuple[str, tuple[str, ...]]:
     origin = typing.get_origin(annotation)
+    if origin in (typing.Union, types.UnionType):  # a number or some words: the number's kind
+        numbers = [arg for arg in typing.get_args(annotation) if arg in (int, float)]
+        if len(numbers) != 1:
+            raise TypeError(f"unsupported settings type {annotation!r}")
+        return kind_of(numbers[0])
     if origin is Literal:
         return "choice", tuple(str(a) for a in typing.get_args(annotation))
     if annotation is float:

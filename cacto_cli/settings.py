@@ -23,7 +23,7 @@ from typing import Any, Literal
 
 from cacto_cli import setting_rules
 from cacto_cli.errors import ConfigError, InvalidArgument, brief, suggest
-from cacto_cli.setting_fields import FieldSpec, default_of, kind_of
+from cacto_cli.setting_fields import FieldSpec, default_of, keywords_of, kind_of
 from cacto_cli.setting_rules import (
     CANDIDATES,
     FRACTION,
@@ -60,6 +60,13 @@ Rule = setting_rules.Rule
 # --------------------------------------------------------------------------------------------------
 # The sections
 
+#: The word of ``to.max_iter`` and ``to.max_seconds`` that asks training to measure them.
+AUTO = "auto"
+# ``auto`` limits before anything is measured (training's first TO phase, and any solve outside a
+# run): generous, so that the measured distribution is that of converged solves, not of the limit.
+AUTO_FIRST_MAX_ITER = 3000
+AUTO_FIRST_MAX_SECONDS = 600.0
+
 
 @dataclass(frozen=True)
 class TOSettings:
@@ -69,14 +76,23 @@ class TOSettings:
         "fatrop", "NLP solver: fatrop (structure-exploiting interior point) or ipopt (with MUMPS)"
     )
     tol: float = setting(1e-6, "convergence tolerance of the solver", TOLERANCE, "1e-06")
-    max_iter: int = setting(1000, "iteration limit of one solve", in_range(1, 10**7))
+    max_iter: int | Literal["auto"] = setting(
+        1000,
+        "iteration limit of one solve; `auto`: measured by training's first TO phase, see "
+        "[Measured limits](#measured-limits)",
+        in_range(1, 10**7),
+    )
     print_level: int = setting(0, "solver verbosity (0: silent, output captured per solve)", PRINT_LEVEL)
     control_bounds: Literal["penalty", "hard"] = setting(
         "penalty", "control limits as the cost's penalty only, or also as hard bounds in the NLP"
     )
     linear_solver: Literal["mumps"] = setting("mumps", "IPOPT's linear solver (no HSL here)")
     acceptable_tol: float = setting(1e-4, "tolerance of the solver's acceptable stop", TOLERANCE, "1e-04")
-    max_seconds: float = setting(60.0, "wall-clock limit per solve; see [Robust TO](#robust-to)", SECONDS)
+    max_seconds: float | Literal["auto"] = setting(
+        60.0,
+        "wall-clock limit per solve; see [Robust TO](#robust-to); `auto`: measured like `max_iter`",
+        SECONDS,
+    )
     solver_cache_mb: int = setting(768, "solver memory per worker", in_range(1, 2**20))
     codegen: Literal["false", "auto", "true"] = setting(
         "false",
@@ -97,6 +113,33 @@ class TOSettings:
         "a warm start beyond this multiple of the sampling box or of `control_max` is not used",
         in_range(1.0, 1e6),
     )
+    stationary_retry: bool = setting(
+        True,
+        "a naive-warm-started solve that stops after 0 or 1 iterations is solved again from slightly "
+        "perturbed controls, the lower cost kept; see [Stationary naive guesses](#stationary-naive-guesses)",
+    )
+
+    @property
+    def iteration_limit(self) -> int:
+        """``max_iter`` as a number: ``auto`` before anything is measured is :data:`AUTO_FIRST_MAX_ITER`."""
+        return AUTO_FIRST_MAX_ITER if self.max_iter == AUTO else int(self.max_iter)
+
+    @property
+    def seconds_limit(self) -> float:
+        """``max_seconds`` as a number (``auto``: :data:`AUTO_FIRST_MAX_SECONDS`)."""
+        return AUTO_FIRST_MAX_SECONDS if self.max_seconds == AUTO else float(self.max_seconds)
+
+    @property
+    def auto_limits(self) -> bool:
+        """Whether ``max_iter`` or ``max_seconds`` is ``auto``."""
+        return AUTO in (self.max_iter, self.max_seconds)
+
+    def with_limits(self, max_iter: int | None = None, max_seconds: float | None = None) -> TOSettings:
+        """These settings with numbers for the limits: the ``auto`` ones replaced by the given
+        (measured) values, or by the first phase's generous ones when None; explicit numbers stay."""
+        iterations = self.max_iter if self.max_iter != AUTO else max_iter or AUTO_FIRST_MAX_ITER
+        seconds = self.max_seconds if self.max_seconds != AUTO else max_seconds or AUTO_FIRST_MAX_SECONDS
+        return dataclasses.replace(self, max_iter=int(iterations), max_seconds=float(seconds))
 
 
 @dataclass(frozen=True)
@@ -293,6 +336,7 @@ RESUMABLE_KEYS = (
     ("to", "cache_dir"),
     ("to", "fallback"),
     ("to", "warm_start_limit"),
+    ("to", "stationary_retry"),
     ("training", "tracking"),
 )
 
@@ -380,6 +424,7 @@ def _build_schema() -> dict[str, dict[str, FieldSpec]]:
                 rule=f.metadata.get("rule"),
                 choices=choices,
                 shown_default=str(f.metadata.get("shown", "")),
+                keywords=keywords_of(hints[f.name]),
             )
         schema[section] = specs
     return schema

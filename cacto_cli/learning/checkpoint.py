@@ -40,6 +40,7 @@ __all__ = [
     "list_checkpoints",
     "load_checkpoint",
     "network_digest",
+    "read_to_limits",
     "save_checkpoint",
 ]
 
@@ -47,6 +48,7 @@ FORMAT = "cacto-checkpoint"
 FORMAT_VERSION = 1
 CHECKPOINT_DIR = "checkpoints"
 _NAME = re.compile(r"^(\d{7,})\.h5$")
+TO_LIMITS_ATTR = "to_limits"
 
 
 @dataclass
@@ -69,6 +71,9 @@ class Checkpoint:
     # writes the row the uninterrupted run writes. Empty at iteration ends and in older checkpoints.
     pending_row: dict[str, Any] = field(default_factory=dict)
     pending_losses: np.ndarray | None = None
+    # The TO limits measured for `to.max_iter: auto` / `to.max_seconds: auto` (learning/to_limits.py);
+    # empty when none is auto and in older checkpoints.
+    to_limits: dict[str, Any] = field(default_factory=dict)
 
     def restore_optimizers(
         self, actor_optimizer: torch.optim.Optimizer, critic_optimizer: torch.optim.Optimizer
@@ -125,11 +130,13 @@ def save_checkpoint(
     buffer_digest: str = "",
     pending_row: dict[str, Any] | None = None,
     pending_losses: np.ndarray | None = None,
+    to_limits: dict[str, Any] | None = None,
 ) -> None:
     """Write a checkpoint atomically: a crash mid-write leaves any previous file readable.
 
     ``buffer_digest``: the SHA-256 of the replay-buffer file that goes with this checkpoint;
-    ``pending_row``, ``pending_losses``: the unfinished iteration's metrics (see :class:`Checkpoint`).
+    ``pending_row``, ``pending_losses``: the unfinished iteration's metrics (see :class:`Checkpoint`);
+    ``to_limits``: the measured TO limits of a run with ``auto`` ones.
     """
     with atomic_h5_write(path) as handle:
         handle.attrs["format"] = FORMAT
@@ -141,6 +148,8 @@ def save_checkpoint(
         write_json_attr(handle, "metadata", metadata)
         if pending_row:
             write_json_attr(handle, "pending_row", pending_row)
+        if to_limits:
+            write_json_attr(handle, TO_LIMITS_ATTR, to_limits)
         if pending_losses is not None and len(pending_losses):
             write_dataset(handle, "pending_losses", np.asarray(pending_losses, dtype=np.float64))
         _write_network(handle, "actor", actor)
@@ -187,6 +196,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> Checkpoint:
             buffer_digest=str(handle.attrs.get("buffer_sha256", "")),
             pending_row=_pending_row(handle),
             pending_losses=_pending_losses(handle),
+            to_limits=_to_limits(handle),
         )
 
 
@@ -199,6 +209,21 @@ def _pending_row(handle: Any) -> dict[str, Any]:
     ):
         raise ValueError("pending_row must be a JSON object of numbers")
     return {str(k): v for k, v in row.items()}
+
+
+def _to_limits(handle: Any) -> dict[str, Any]:
+    if TO_LIMITS_ATTR not in handle.attrs:
+        return {}
+    record = read_json_attr(handle, TO_LIMITS_ATTR)
+    if not isinstance(record, dict):
+        raise ValueError(f"{TO_LIMITS_ATTR} must be a JSON object")
+    return {str(k): v for k, v in record.items()}
+
+
+def read_to_limits(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The measured TO limits a checkpoint holds (without loading its networks); {} when none."""
+    with read_h5(Path(path), "checkpoint") as handle:
+        return _to_limits(handle)
 
 
 def _pending_losses(handle: Any) -> np.ndarray | None:

@@ -29,10 +29,12 @@ from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.retention import apply_retention
 from cacto_cli.learning.schedules import learning_rate_fields, schedule_learning_rates, updates_for_iteration
 from cacto_cli.learning.state import StopRequested, initial_state, select_device
+from cacto_cli.learning.to_limits import PhaseExecutors, limit_fields, observe, phase_settings
 from cacto_cli.learning.updates import NetworkUpdater, loss_summary, run_updates
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import RunDir
-from cacto_cli.to.executor import Executor, make_executor
+from cacto_cli.settings import TOSettings
+from cacto_cli.to.executor import Executor
 from cacto_cli.to.tasks import WorkersLost
 
 
@@ -58,6 +60,10 @@ class TrainingLoop:
         self.metrics = MetricsLog(run.metrics_path)
         self.sinks: list[MetricsSink] = list(sinks)
         self.stop_signal: int | None = None
+
+    def phase_to_settings(self) -> TOSettings:
+        """The TO settings of the next phase: ``auto`` limits as measured so far (to_limits.py)."""
+        return phase_settings(self.to_settings, self.state.to_limits)
 
     def stop_requested(self) -> bool:
         """Whether Ctrl-C / SIGTERM asked the run to stop."""
@@ -106,12 +112,16 @@ class TrainingLoop:
             f"TO phase {self.state.counters.iteration + 1}",
             self.stop_requested,
         )
+        limits = self.phase_to_settings()
         solved = to_phase.solve_phase(ctx, fallback=self.to_settings.fallback == "naive")
+        self.state.to_limits = observe(
+            self.to_settings, self.state.to_limits, solved.pool_results, self.state.counters.iteration + 1
+        )
         stored = to_phase.store_results(self.state, solved, self.settings, self.loaded.system.dt)
         # Right after the buffer took the phase: a phase that stored nothing into an empty buffer stops.
         check_phase_stored(solved.results, len(self.state.buffer), ctx.label, self.reporter.line)
         to_phase.count_phase(self.state, solved, stored)
-        return to_phase.phase_row(solved, stored)
+        return {**to_phase.phase_row(solved, stored), **limit_fields(self.to_settings, limits)}
 
     def run_update_phase(self, count: int) -> dict[str, float]:
         """The iteration's updates (from wherever they stopped, to ``count``) and their times."""
@@ -209,11 +219,12 @@ def train(
     iterations = 0
     last_checkpoint: Path | None = None
     try:
-        with make_executor(run.loaded.problem_spec, run.settings.executor, workers) as pool:
+        with PhaseExecutors(run.loaded.problem_spec, run.settings.executor, workers) as pools:
             while not loop.finished() and (max_iterations is None or iterations < max_iterations):
                 if loop.stop_requested():
                     raise StopRequested
-                row = loop.run_iteration(pool)
+                # A new executor only when the phase's limits changed (measured `auto` limits).
+                row = loop.run_iteration(pools.get(loop.phase_to_settings()))
                 reporter.iteration_row(row)
                 iterations += 1
                 last_checkpoint = run.checkpoint_path(loop.state.counters.updates)

@@ -13,6 +13,7 @@ from cacto_cli.files import crash_point, fsync_dir
 from cacto_cli.learning.checkpoint import load_checkpoint, save_checkpoint
 from cacto_cli.learning.replay_buffer import ReplayBuffer
 from cacto_cli.learning.state import Counters, TrainingState
+from cacto_cli.learning.to_limits import MeasuredLimits
 from cacto_cli.learning.update_rule import UpdateStats
 from cacto_cli.run_dir import RunDir
 from cacto_cli.storage import capture_rng_states, file_digest, restore_rng_states
@@ -55,6 +56,7 @@ def save_state(run: RunDir, state: TrainingState, config_hash: str) -> Path:
         buffer_digest=digest,
         pending_row=state.pending_row,
         pending_losses=np.array([astuple(stats) for stats in state.losses], dtype=np.float64).reshape(-1, 3),
+        to_limits=state.to_limits.record() if run.settings.to.auto_limits else None,
     )
     crash_point("rename")
     os.replace(next_path, run.buffer_path)
@@ -103,6 +105,10 @@ def restore_state(run: RunDir, state: TrainingState) -> Path:
         )
     state.buffer = buffer
     state.pending_row = dict(checkpoint.pending_row)
+    try:
+        state.to_limits = MeasuredLimits.from_record(checkpoint.to_limits)
+    except (TypeError, ValueError) as exc:
+        raise UserInputError(f"{path}: to_limits is damaged ({exc})") from None
     losses = checkpoint.pending_losses
     state.losses = [] if losses is None else [UpdateStats(*map(float, row)) for row in losses]
     restore_rng_states(checkpoint.rng_states, state.rng)

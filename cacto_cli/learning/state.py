@@ -15,6 +15,7 @@ from cacto_cli.contracts import System
 from cacto_cli.errors import UserInputError
 from cacto_cli.learning.networks import Actor, Critic
 from cacto_cli.learning.replay_buffer import ReplayBuffer
+from cacto_cli.learning.to_limits import MeasuredLimits
 from cacto_cli.learning.update_rule import Networks, UpdateStats
 from cacto_cli.settings import NetworkSettings, TrainingSettings
 
@@ -53,6 +54,7 @@ class TrainingState:
     counters: Counters = field(default_factory=Counters)
     losses: list[UpdateStats] = field(default_factory=list)  # the updates since the last row
     pending_row: dict[str, Any] = field(default_factory=dict)  # this iteration's TO-phase fields
+    to_limits: MeasuredLimits = field(default_factory=MeasuredLimits)  # `auto` TO limits as measured
 
     @property
     def networks(self) -> Networks:

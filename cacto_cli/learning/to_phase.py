@@ -36,6 +36,9 @@ class SolvedPhase:
     seconds_value_gradient_workers: float
     chosen: dict[str, Any] = field(default_factory=dict)  # the strategies' fields of the metrics row
     reviewed: dict[str, Any] = field(default_factory=dict)
+    # What the executor returned, before the strategies' review (what the measured limits measure).
+    pool_results: list[SolveResult] = field(default_factory=list)
+    stationary_retries: int = 0  # naive guesses that were stationary and a perturbed retry kept
 
 
 @dataclass(frozen=True)
@@ -101,6 +104,7 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
             tasks, value_gradients=True, label=ctx.label, fallback=fallback, should_stop=ctx.should_stop
         )
         phase = ctx.pool.last_phase
+        pool_results = list(results)
         for strategy in strategies:
             results, more = strategy.review(ctx, tasks, results)
             reviewed.update(more)
@@ -121,6 +125,8 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
         seconds_value_gradient_workers=float(sum(r.value_gradient_time for r in results)),
         chosen=chosen,
         reviewed=reviewed,
+        pool_results=pool_results,
+        stationary_retries=phase.stationary_retries,
     )
 
 
@@ -170,6 +176,8 @@ def count_phase(state: TrainingState, solved: SolvedPhase, stored: StoredPhase) 
 
 def phase_row(solved: SolvedPhase, stored: StoredPhase) -> dict[str, Any]:
     """The TO-phase fields of the iteration's metrics row."""
+    # Only where it happened, so that the rows of runs without any stay as they were.
+    retries = {"to_stationary_retries": solved.stationary_retries} if solved.stationary_retries else {}
     return {
         "to_failures_iteration": stored.failures,
         "to_fallbacks": solved.fallbacks,
@@ -179,6 +187,7 @@ def phase_row(solved: SolvedPhase, stored: StoredPhase) -> dict[str, Any]:
         "seconds_rollout": solved.seconds_rollout,
         "seconds_to": solved.seconds_to,
         "seconds_value_gradient_workers": solved.seconds_value_gradient_workers,
+        **retries,
         **solved.chosen,
         **solved.reviewed,
     }

@@ -20,6 +20,7 @@ multiplier of the constraint whose left-hand side is x_t (the costate, up to sig
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time
@@ -44,6 +45,14 @@ IPOPT_TIMEOUT = "Maximum_WallTime_Exceeded"
 # IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
 IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 FATROP_STATUS = {0: "Solve_Succeeded", 2: "Solved_To_Acceptable_Level"}
+# A naive-warm-started solve that ends after this many iterations or fewer stopped where it started
+# (the naive guess is stationary: a minimum, or a saddle such as a pendulum upright at rest).
+STATIONARY_ITERATIONS = 1
+# The retry's controls: uniform in ±this fraction of ``control_max`` (1 where that is not finite).
+PERTURBATION_SCALE = 0.1
+# The retry is kept only when its cost is lower by more than this (relative, at least absolute 1e-6):
+# from a true minimum it converges back to the same point, up to the solver's tolerance.
+IMPROVEMENT_RTOL = 1e-6
 
 
 @dataclass
@@ -74,6 +83,11 @@ class SolveResult:
     first_status: str = ""
     solver_output: str = ""
     diagnosis: str = ""
+    # The naive guess was stationary (0 or 1 iterations) and the solve was tried again from a seeded
+    # perturbation of the controls (``stationary_check``); ``stationary_retry``: that solve was kept,
+    # its cost lower than the stationary point's.
+    stationary_check: bool = False
+    stationary_retry: bool = False
 
 
 @dataclass
@@ -105,7 +119,8 @@ class TrajectoryOptimizer:
         self, problem: OptimalControlProblem, to_options: TOSettings | Mapping[str, Any] | None = None
     ) -> None:
         self.problem = problem
-        self.options = to_settings(to_options)
+        # ``auto`` limits (measured in training) are numbers by now, or the first phase's generous ones.
+        self.options = to_settings(to_options).with_limits()
         self.solvers: SolverCache[_Solver] = SolverCache(self.options.solver_cache_mb * 2**20)
 
     @property
@@ -239,6 +254,11 @@ class TrajectoryOptimizer:
         (H+1, n) array of constraint multipliers in this module's convention (e.g. a previous
         result's ``multipliers``); IPOPT starts from them, fatrop (no such option) ignores them. Bad
         shapes or non-finite values of the warm start raise WarmStartError before solving.
+
+        With ``to.stationary_retry``, a solve from the naive warm start that succeeds after 0 or 1
+        iterations is solved again from the naive states and seeded perturbed controls
+        (:func:`perturbed_controls`); the retry is kept when its cost is strictly lower
+        (``stationary_retry``), else the first result is (``stationary_check`` on either).
         """
         n = self.problem.n
         x_init = np.asarray(x_init, dtype=float).reshape(-1)
@@ -260,6 +280,40 @@ class TrajectoryOptimizer:
             if not np.all(np.isfinite(lam_g0)):
                 raise WarmStartError("warm-start multipliers are not finite (NaN or inf)")
             lam_g0 = lam_g0.reshape(-1)
+        result = self._solve_from(x_init, horizon, w0, lam_g0)
+        naive = warm_states is None and warm_controls is None and lam_g0 is None
+        if naive and self._stationary(result):
+            result = self._retry_perturbed(x_init, horizon, result)
+        return result
+
+    def _stationary(self, result: SolveResult) -> bool:
+        """Whether a naive-warm-started result stopped where it started (and the retry is on)."""
+        return (
+            self.options.stationary_retry
+            and result.success
+            and 0 <= result.iterations <= STATIONARY_ITERATIONS
+        )
+
+    def _retry_perturbed(self, x_init: np.ndarray, horizon: int, first: SolveResult) -> SolveResult:
+        """The better of ``first`` and a solve from the naive states with perturbed controls."""
+        naive_states, _ = rollout_naive(x_init, horizon, self.problem.m)
+        controls = perturbed_controls(x_init, horizon, self.problem.system.control_max)
+        w0 = self._warm_vector(x_init, horizon, naive_states, controls)
+        retry = self._solve_from(x_init, horizon, w0, None)
+        margin = IMPROVEMENT_RTOL * max(1.0, abs(first.total_cost))
+        lower = math.isfinite(retry.total_cost) and retry.total_cost < first.total_cost - margin
+        better = retry.success and lower
+        kept = retry if better else first
+        kept.stationary_check = True
+        kept.stationary_retry = better
+        kept.wall_time = first.wall_time + retry.wall_time  # what the problem cost, both solves
+        kept.build_time = first.build_time
+        return kept
+
+    def _solve_from(
+        self, x_init: np.ndarray, horizon: int, w0: np.ndarray, lam_g0: np.ndarray | None
+    ) -> SolveResult:
+        """One solver call from the decision vector ``w0`` (and multipliers, IPOPT only)."""
         key = self._key(horizon, lam_g0 is not None)
         solver = self.solvers.get(key)
         built, before = solver is None, None
@@ -278,7 +332,7 @@ class TrajectoryOptimizer:
         try:
             outputs: tuple[Any, Any, Mapping[str, Any]] | None
             if self._forks():
-                bounded = call_bounded(call, solver.function.stats, (0, 4), self.options.max_seconds)
+                bounded = call_bounded(call, solver.function.stats, (0, 4), self.options.seconds_limit)
                 outputs = None if bounded is None else (bounded[0][0], bounded[0][1], bounded[1])
             else:
                 out = call()
@@ -304,7 +358,7 @@ class TrajectoryOptimizer:
         return not in_bounded_worker() if self.fork_guard is None else self.fork_guard
 
     def _timeout(self, x_init: np.ndarray, horizon: int, w0: np.ndarray, wall: float) -> SolveResult:
-        limit = self.options.max_seconds
+        limit = self.options.seconds_limit
         result = self._failure(x_init, horizon, w0, wall, f"the solve ran past to.max_seconds = {limit:g} s")
         result.status = TIMEOUT_STATUS
         return result
@@ -331,7 +385,7 @@ class TrajectoryOptimizer:
         return f"fatrop_return_flag_{flag}", False
 
     def _hit_max_iter(self, stats: Mapping[str, Any]) -> bool:
-        return int(stats.get("iter_count", 0)) >= self.options.max_iter
+        return int(stats.get("iter_count", 0)) >= self.options.iteration_limit
 
     def _result(
         self,
@@ -357,7 +411,7 @@ class TrajectoryOptimizer:
         if not (finite and math.isfinite(total)):
             ok, message = False, "non-finite solution"
         elif status == TIMEOUT_STATUS:
-            message = f"the solve ran past to.max_seconds = {self.options.max_seconds:g} s"
+            message = f"the solve ran past to.max_seconds = {self.options.seconds_limit:g} s"
         elif not ok:
             message = f"solver returned {status}"
         return SolveResult(
@@ -423,6 +477,17 @@ def _cost_hessian(problem: OptimalControlProblem, horizon: int) -> ca.Function:
         ["x", "p", "lam_f", "lam_g"],
         ["triu_hess_gamma_x_x"],
     )
+
+
+def perturbed_controls(x_init: np.ndarray, horizon: int, control_max: Any) -> np.ndarray:
+    """(H, m) controls uniform in ±PERTURBATION_SCALE × ``control_max``, seeded by ``x_init`` and
+    ``horizon`` (the same problem always gets the same retry, whatever process solves it)."""
+    state = np.ascontiguousarray(np.asarray(x_init, dtype=np.float64).reshape(-1))
+    digest = hashlib.sha256(state.tobytes() + int(horizon).to_bytes(8, "little")).digest()
+    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
+    u_max = np.asarray(control_max, dtype=float).reshape(-1)
+    scale = np.where(np.isfinite(u_max) & (u_max > 0), u_max, 1.0)
+    return PERTURBATION_SCALE * scale * rng.uniform(-1.0, 1.0, size=(int(horizon), scale.size))
 
 
 _warned: set[str] = set()

@@ -76,7 +76,7 @@ class Executor(ABC, Generic[SlotT]):
         self.workers = workers
         self.progress = progress
         self.verbose = is_verbose() if verbose is None else verbose
-        self.max_seconds = spec.to.max_seconds
+        self.max_seconds = spec.to.seconds_limit
         self.last_phase = PhaseStats()
         self.n = self.m = 0  # the problem's dimensions, as the first worker reports them
         self._slots: list[SlotT] = []

@@ -67,6 +67,8 @@ class PhaseBook:
             result.first_status = job.first.status
             result.diverged_warm_start = job.first.diverged_warm_start
         self.results[job.index] = result
+        if result.stationary_retry:
+            stats.stationary_retries += 1
         if result.success:
             stats.solved += 1
             stats.iterations += result.iterations

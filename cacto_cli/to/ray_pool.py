@@ -70,7 +70,7 @@ class RayWorker:
 
     def __init__(self, spec: ProblemSpec) -> None:
         keep_freed_memory()
-        self.max_seconds = spec.to.max_seconds
+        self.max_seconds = spec.to.seconds_limit
         self.worker: ProblemWorker | None
         self.worker, self.error = build_worker(spec)
 

@@ -78,6 +78,7 @@ class PhaseStats:
     fallbacks: int = 0  # tasks solved again from the naive warm start
     timeouts: int = 0  # solves ended at to.max_seconds (first attempts and fallbacks)
     diverged_warm_starts: int = 0
+    stationary_retries: int = 0  # results solved again from a perturbed naive guess, the retry kept
     worker_deaths: int = 0
     with_solver_output: int = 0  # solves that printed something (warnings, NaN reports)
     # plugin function -> [solves, first task, its diagnosis]
