@@ -17,7 +17,7 @@ from cacto_cli import run_hash
 from cacto_cli.app import app
 from cacto_cli.config import load_config, read_yaml
 from cacto_cli.learning.checkpoint import load_checkpoint
-from cacto_cli.migrate.hashes import release_1_hash
+from cacto_cli.migrate.hashes import RELEASE_1_KEYS, release_1_hash
 from cacto_cli.migrate.layout import LAYOUT_FILE, LAYOUT_VERSION
 from cacto_cli.run_dir import RunDir, run_config_hash
 from cacto_cli.settings import SCHEMA, TrainingSettings
@@ -188,12 +188,14 @@ def test_cache_keys_leave_baseline_to_keys_out_and_find_earlier_entries(tmp_path
     grid_to = {**run_hash.HASH_BASELINE["to"], "tol": 1e-08, "max_iter": 500}
     grid_to = {k: v for k, v in grid_to.items() if k not in ("solver_cache_mb", "fallback")}
     forms = earlier_keys(key, grid_to)
+    # The keys of this code's first release's cache keys (a setting added since is at its baseline).
+    known = {k: v for k, v in grid_to.items() if k in RELEASE_1_KEYS["to"]}
     assert [sorted(form["to"]) for form in forms] == [
-        sorted(grid_to),
-        sorted(set(grid_to) - {"codegen", "cache_dir"}),
+        sorted(known),
+        sorted(set(known) - {"codegen", "cache_dir"}),
     ]
     stored = json.loads(next((run.cache_dir / "line").glob("naive-*.json")).read_text())["key"]
     assert stored == forms[1]  # what the release wrote
     assert earlier_keys(key, {**grid_to, "codegen": "true"}) == [
-        {**key, "to": {**grid_to, "codegen": "true"}}
+        {**key, "to": {**known, "codegen": "true"}}
     ]
