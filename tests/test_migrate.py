@@ -196,6 +196,4 @@ def test_cache_keys_leave_baseline_to_keys_out_and_find_earlier_entries(tmp_path
     ]
     stored = json.loads(next((run.cache_dir / "line").glob("naive-*.json")).read_text())["key"]
     assert stored == forms[1]  # what the release wrote
-    assert earlier_keys(key, {**grid_to, "codegen": "true"}) == [
-        {**key, "to": {**known, "codegen": "true"}}
-    ]
+    assert earlier_keys(key, {**grid_to, "codegen": "true"}) == [{**key, "to": {**known, "codegen": "true"}}]

@@ -19,6 +19,8 @@ from tiny_runs import TINY_TOY
 from train_rejections import assert_train_refuses
 
 from cacto_cli.commands.train import start_training
+from cacto_cli.evaluation.cache import cache_key
+from cacto_cli.evaluation.grid import GridSpec
 from cacto_cli.learning.checkpoint import latest_checkpoint, read_to_limits
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.to_limits import MeasuredLimits, observe
@@ -94,6 +96,8 @@ def test_auto_limits_are_measured_in_the_first_phase_then_tightened(tmp_path: Pa
     assert (opened.settings.to.max_iter, opened.settings.to.max_seconds) == ("auto", "auto")
     to = opened.loaded.problem_spec.to
     assert (to.max_iter, to.max_seconds) == (stored["max_iter"], stored["max_seconds"])
+    key = cache_key(opened.loaded, GridSpec("line"), "naive")  # grid-eval's results are keyed by them
+    assert (key["to"]["max_iter"], key["to"]["max_seconds"]) == (stored["max_iter"], stored["max_seconds"])
 
 
 def test_a_resumed_run_continues_with_the_stored_limits(tmp_path: Path, calls: Calls) -> None:
