@@ -310,16 +310,20 @@ class RunDir:
         built = self.built
         if not built.settings.to.auto_limits:
             return built
-        latest = self.latest_checkpoint()
-        mark = (str(latest), latest.stat().st_mtime_ns if latest is not None else 0)
-        cached = self.__dict__.get("_measured")
-        if cached is not None and cached[0] == mark and cached[1] is built:
-            return cached[2]
-        record: dict[str, Any] = {}
-        if latest is not None:
-            from cacto_cli.learning.checkpoint import read_to_limits
+        from cacto_cli.learning.checkpoint import read_to_limits
 
-            record = read_to_limits(latest)
+        for attempt in range(2):  # a checkpoint that retention removed meanwhile: look again
+            latest = self.latest_checkpoint()
+            try:
+                mark = (str(latest), latest.stat().st_mtime_ns if latest is not None else 0)
+                cached = self.__dict__.get("_measured")
+                if cached is not None and cached[0] == mark and cached[1] is built:
+                    return cached[2]
+                record = read_to_limits(latest) if latest is not None else {}
+                break
+            except (FileNotFoundError, UserInputError):
+                if attempt or (latest is not None and latest.is_file()):
+                    raise
         to = built.settings.to.with_limits(record.get("max_iter") or None, record.get("max_seconds") or None)
         measured = dataclasses.replace(built, settings=dataclasses.replace(built.settings, to=to))
         self.__dict__["_measured"] = (mark, built, measured)
