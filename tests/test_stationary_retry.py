@@ -19,8 +19,9 @@ from fake_plugins import write_distribution
 from cacto_cli import plugins
 from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.problem import OptimalControlProblem
-from cacto_cli.to.engine import PERTURBATION_SCALE, TrajectoryOptimizer, perturbed_controls
+from cacto_cli.to.engine import TrajectoryOptimizer
 from cacto_cli.to.runner import OCPTask, TOPool
+from cacto_cli.to.stationary import PERTURBATION_SCALE, perturbed_controls
 
 REPO = Path(__file__).resolve().parents[1]
 H = 30

@@ -20,7 +20,6 @@ multiplier of the constraint whose left-hand side is x_t (the costate, up to sig
 
 from __future__ import annotations
 
-import hashlib
 import math
 import sys
 import time
@@ -37,6 +36,7 @@ from cacto_cli.settings import TOSettings, to_settings
 from cacto_cli.to import codegen
 from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
+from cacto_cli.to.stationary import improves, perturbed_controls, stopped_at_start
 
 # The status of a solve stopped at ``to.max_seconds``, in-process or by a pool (to/tasks.py uses it).
 TIMEOUT_STATUS = "timeout"
@@ -45,14 +45,6 @@ IPOPT_TIMEOUT = "Maximum_WallTime_Exceeded"
 # IPOPT's successful return statuses; anything else (max_iter, restoration failure, ...) is a failure.
 IPOPT_SUCCESS = frozenset({"Solve_Succeeded", "Solved_To_Acceptable_Level"})
 FATROP_STATUS = {0: "Solve_Succeeded", 2: "Solved_To_Acceptable_Level"}
-# A naive-warm-started solve that ends after this many iterations or fewer stopped where it started
-# (the naive guess is stationary: a minimum, or a saddle such as a pendulum upright at rest).
-STATIONARY_ITERATIONS = 1
-# The retry's controls: uniform in ±this fraction of ``control_max`` (1 where that is not finite).
-PERTURBATION_SCALE = 0.1
-# The retry is kept only when its cost is lower by more than this (relative, at least absolute 1e-6):
-# from a true minimum it converges back to the same point, up to the solver's tolerance.
-IMPROVEMENT_RTOL = 1e-6
 
 
 @dataclass
@@ -288,11 +280,7 @@ class TrajectoryOptimizer:
 
     def _stationary(self, result: SolveResult) -> bool:
         """Whether a naive-warm-started result stopped where it started (and the retry is on)."""
-        return (
-            self.options.stationary_retry
-            and result.success
-            and 0 <= result.iterations <= STATIONARY_ITERATIONS
-        )
+        return self.options.stationary_retry and stopped_at_start(result.success, result.iterations)
 
     def _retry_perturbed(self, x_init: np.ndarray, horizon: int, first: SolveResult) -> SolveResult:
         """The better of ``first`` and a solve from the naive states with perturbed controls."""
@@ -300,9 +288,7 @@ class TrajectoryOptimizer:
         controls = perturbed_controls(x_init, horizon, self.problem.system.control_max)
         w0 = self._warm_vector(x_init, horizon, naive_states, controls)
         retry = self._solve_from(x_init, horizon, w0, None)
-        margin = IMPROVEMENT_RTOL * max(1.0, abs(first.total_cost))
-        lower = math.isfinite(retry.total_cost) and retry.total_cost < first.total_cost - margin
-        better = retry.success and lower
+        better = improves(first.total_cost, retry.total_cost, retry.success)
         kept = retry if better else first
         kept.stationary_check = True
         kept.stationary_retry = better
@@ -477,17 +463,6 @@ def _cost_hessian(problem: OptimalControlProblem, horizon: int) -> ca.Function:
         ["x", "p", "lam_f", "lam_g"],
         ["triu_hess_gamma_x_x"],
     )
-
-
-def perturbed_controls(x_init: np.ndarray, horizon: int, control_max: Any) -> np.ndarray:
-    """(H, m) controls uniform in ±PERTURBATION_SCALE × ``control_max``, seeded by ``x_init`` and
-    ``horizon`` (the same problem always gets the same retry, whatever process solves it)."""
-    state = np.ascontiguousarray(np.asarray(x_init, dtype=np.float64).reshape(-1))
-    digest = hashlib.sha256(state.tobytes() + int(horizon).to_bytes(8, "little")).digest()
-    rng = np.random.default_rng(int.from_bytes(digest[:8], "little"))
-    u_max = np.asarray(control_max, dtype=float).reshape(-1)
-    scale = np.where(np.isfinite(u_max) & (u_max > 0), u_max, 1.0)
-    return PERTURBATION_SCALE * scale * rng.uniform(-1.0, 1.0, size=(int(horizon), scale.size))
 
 
 _warned: set[str] = set()
