@@ -63,6 +63,7 @@ EVALUATION_TO_KEYS = (
     "solver_cache_mb",
     "fallback",
     "warm_start_limit",
+    "stationary_retry",
 )
 
 
