@@ -36,6 +36,7 @@ from cacto_cli.settings import TOSettings, to_settings
 from cacto_cli.to import codegen
 from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
+from cacto_cli.to.stationary import improves, perturbed_controls, stopped_at_start
 
 # The status of a solve stopped at ``to.max_seconds``, in-process or by a pool (to/tasks.py uses it).
 TIMEOUT_STATUS = "timeout"
@@ -74,6 +75,11 @@ class SolveResult:
     first_status: str = ""
     solver_output: str = ""
     diagnosis: str = ""
+    # The naive guess was stationary (0 or 1 iterations) and the solve was tried again from a seeded
+    # perturbation of the controls (``stationary_check``); ``stationary_retry``: that solve was kept,
+    # its cost lower than the stationary point's.
+    stationary_check: bool = False
+    stationary_retry: bool = False
 
 
 @dataclass
@@ -105,7 +111,8 @@ class TrajectoryOptimizer:
         self, problem: OptimalControlProblem, to_options: TOSettings | Mapping[str, Any] | None = None
     ) -> None:
         self.problem = problem
-        self.options = to_settings(to_options)
+        # ``auto`` limits (measured in training) are numbers by now, or the first phase's generous ones.
+        self.options = to_settings(to_options).with_limits()
         self.solvers: SolverCache[_Solver] = SolverCache(self.options.solver_cache_mb * 2**20)
         # Compiled once per optimizer (to.codegen): the stage's functions do not depend on the horizon.
         self.stage: StageFunctions | None = None
@@ -249,6 +256,11 @@ class TrajectoryOptimizer:
         (H+1, n) array of constraint multipliers in this module's convention (e.g. a previous
         result's ``multipliers``); IPOPT starts from them, fatrop (no such option) ignores them. Bad
         shapes or non-finite values of the warm start raise WarmStartError before solving.
+
+        With ``to.stationary_retry``, a solve from the naive warm start that succeeds after 0 or 1
+        iterations is solved again from the naive states and seeded perturbed controls
+        (:func:`perturbed_controls`); the retry is kept when its cost is strictly lower
+        (``stationary_retry``), else the first result is (``stationary_check`` on either).
         """
         n = self.problem.n
         x_init = np.asarray(x_init, dtype=float).reshape(-1)
@@ -270,6 +282,34 @@ class TrajectoryOptimizer:
             if not np.all(np.isfinite(lam_g0)):
                 raise WarmStartError("warm-start multipliers are not finite (NaN or inf)")
             lam_g0 = lam_g0.reshape(-1)
+        result = self._solve_from(x_init, horizon, w0, lam_g0)
+        naive = warm_states is None and warm_controls is None and lam_g0 is None
+        if naive and self._stationary(result):
+            result = self._retry_perturbed(x_init, horizon, result)
+        return result
+
+    def _stationary(self, result: SolveResult) -> bool:
+        """Whether a naive-warm-started result stopped where it started (and the retry is on)."""
+        return self.options.stationary_retry and stopped_at_start(result.success, result.iterations)
+
+    def _retry_perturbed(self, x_init: np.ndarray, horizon: int, first: SolveResult) -> SolveResult:
+        """The better of ``first`` and a solve from the naive states with perturbed controls."""
+        naive_states, _ = rollout_naive(x_init, horizon, self.problem.m)
+        controls = perturbed_controls(x_init, horizon, self.problem.system.control_max)
+        w0 = self._warm_vector(x_init, horizon, naive_states, controls)
+        retry = self._solve_from(x_init, horizon, w0, None)
+        better = improves(first.total_cost, retry.total_cost, retry.success)
+        kept = retry if better else first
+        kept.stationary_check = True
+        kept.stationary_retry = better
+        kept.wall_time = first.wall_time + retry.wall_time  # what the problem cost, both solves
+        kept.build_time = first.build_time
+        return kept
+
+    def _solve_from(
+        self, x_init: np.ndarray, horizon: int, w0: np.ndarray, lam_g0: np.ndarray | None
+    ) -> SolveResult:
+        """One solver call from the decision vector ``w0`` (and multipliers, IPOPT only)."""
         key = self._key(horizon, lam_g0 is not None)
         solver = self.solvers.get(key)
         built, before = solver is None, None
@@ -288,7 +328,7 @@ class TrajectoryOptimizer:
         try:
             outputs: tuple[Any, Any, Mapping[str, Any]] | None
             if self._forks():
-                bounded = call_bounded(call, solver.function.stats, (0, 4), self.options.max_seconds)
+                bounded = call_bounded(call, solver.function.stats, (0, 4), self.options.seconds_limit)
                 outputs = None if bounded is None else (bounded[0][0], bounded[0][1], bounded[1])
             else:
                 out = call()
@@ -314,7 +354,7 @@ class TrajectoryOptimizer:
         return not in_bounded_worker() if self.fork_guard is None else self.fork_guard
 
     def _timeout(self, x_init: np.ndarray, horizon: int, w0: np.ndarray, wall: float) -> SolveResult:
-        limit = self.options.max_seconds
+        limit = self.options.seconds_limit
         result = self._failure(x_init, horizon, w0, wall, f"the solve ran past to.max_seconds = {limit:g} s")
         result.status = TIMEOUT_STATUS
         return result
@@ -341,7 +381,7 @@ class TrajectoryOptimizer:
         return f"fatrop_return_flag_{flag}", False
 
     def _hit_max_iter(self, stats: Mapping[str, Any]) -> bool:
-        return int(stats.get("iter_count", 0)) >= self.options.max_iter
+        return int(stats.get("iter_count", 0)) >= self.options.iteration_limit
 
     def _result(
         self,
@@ -367,7 +407,7 @@ class TrajectoryOptimizer:
         if not (finite and math.isfinite(total)):
             ok, message = False, "non-finite solution"
         elif status == TIMEOUT_STATUS:
-            message = f"the solve ran past to.max_seconds = {self.options.max_seconds:g} s"
+            message = f"the solve ran past to.max_seconds = {self.options.seconds_limit:g} s"
         elif not ok:
             message = f"solver returned {status}"
         return SolveResult(
