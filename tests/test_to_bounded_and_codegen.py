@@ -27,7 +27,9 @@ ARM_HORIZON = 100
 
 @pytest.fixture(scope="module")
 def arm() -> tuple:
-    loaded = load_config(PLUGINS / "manipulator_3dof.yaml", [f"task.horizon={ARM_HORIZON}"])
+    # Penalty bounds and interpreted functions: the slow solve these tests need to cut short.
+    overrides = [f"task.horizon={ARM_HORIZON}", "to.control_bounds=penalty", "to.codegen=false"]
+    loaded = load_config(PLUGINS / "manipulator_3dof.yaml", overrides)
     return loaded, OptimalControlProblem(loaded.system, loaded.cost)
 
 

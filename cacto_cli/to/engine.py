@@ -189,9 +189,9 @@ class TrajectoryOptimizer:
                 "print_level": opts.print_level,
                 "tol": opts.tol,
                 "acceptable_tol": opts.acceptable_tol,
-                "max_iter": opts.max_iter,
+                "max_iter": opts.iteration_limit,
                 "linear_solver": "mumps",
-                "max_wall_time": opts.max_seconds,
+                "max_wall_time": opts.seconds_limit,
             }
             if warm_multipliers:
                 settings["ipopt"]["warm_start_init_point"] = "yes"
@@ -210,7 +210,7 @@ class TrajectoryOptimizer:
                 "print_level": opts.print_level,
                 "tol": opts.tol,
                 "tol_acceptable": opts.acceptable_tol,
-                "max_iter": opts.max_iter,
+                "max_iter": opts.iteration_limit,
             }
         return settings
 
