@@ -14,7 +14,7 @@ import pytest
 from cacto_cli.config import load_config
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.run_dir import run_config_hash
-from cacto_cli.to import codegen, engine
+from cacto_cli.to import codegen, nlp
 from cacto_cli.to.bounded import call_bounded
 from cacto_cli.to.codegen import find_compiler
 from cacto_cli.to.engine import TIMEOUT_STATUS, TrajectoryOptimizer
@@ -127,7 +127,7 @@ def test_codegen_without_a_compiler_runs_interpreted_with_one_warning(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     monkeypatch.setattr(codegen, "find_compiler", lambda: None)
-    monkeypatch.setattr(engine, "_warned", set())
+    monkeypatch.setattr(nlp, "_warned", set())
     loaded = load_config(PLUGINS / "double_integrator.yaml", ["task.horizon=8"])
     problem = OptimalControlProblem(loaded.system, loaded.cost)
     to = {**loaded.data["to"], "codegen": "true", "cache_dir": str(tmp_path)}
