@@ -1,7 +1,8 @@
 """The run directory of a training run (SPEC §9): one type that knows its files.
 
 ``RUN_DIR/config.yaml`` (the resolved configuration), ``layout.json`` (its layout version),
-``metrics.jsonl``, ``buffer.h5``, ``checkpoints/NNNNNNN.h5``, ``eval/`` (evaluation outputs,
+``metrics.jsonl``, ``to_problems.jsonl`` (the TO problems that failed), ``buffer.h5``,
+``checkpoints/NNNNNNN.h5``, ``eval/`` (evaluation outputs,
 ``eval/cache/`` for grid results) and ``export/`` (docs/run-directories.md). Train, evaluate,
 grid-eval and export all open a run through :class:`RunDir`: the configuration, the typed settings,
 the system and cost (built once, on first use), the checkpoints and the policy and critic of one.
@@ -38,6 +39,7 @@ if TYPE_CHECKING:
 
 CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.jsonl"
+TO_LOG_FILE = "to_problems.jsonl"  # the TO problems that failed, timed out or fell back
 BUFFER_FILE = "buffer.h5"
 NEXT_BUFFER_FILE = "buffer.next.h5"  # the buffer of a checkpoint being written
 CHECKPOINT_DIR = "checkpoints"
@@ -257,6 +259,12 @@ class RunDir:
     def metrics_path(self) -> Path:
         """``metrics.jsonl``."""
         return self.path / METRICS_FILE
+
+    @property
+    def to_log_path(self) -> Path:
+        """``to_problems.jsonl``: one line per TO problem of training that failed, timed out or fell
+        back (:mod:`cacto_cli.learning.to_log`)."""
+        return self.path / TO_LOG_FILE
 
     @property
     def buffer_path(self) -> Path:

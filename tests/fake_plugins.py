@@ -37,10 +37,14 @@ def write_distribution(
 
 
 # Faults inside a TO worker, chosen by the environment variable CACTO_TEST_TO_FAULT (inherited by
-# the spawned workers): "stall" stalls every solve, "stall_x0=V" the solves from x_init[0] == V,
-# "stall_warm" the warm-started solves, "fail_warm" makes every warm-started solve fail. A stalled
-# solve sleeps inside TrajectoryOptimizer.solve, as fatrop spun inside its C code when started from a
-# NaN cost. The patch applies only in TO worker processes, never in the test process itself.
+# the spawned workers; several separated by ";"): "stall" stalls every solve, "stall_x0=V" the solves
+# from x_init[0] == V, "stall_x0_above=V" those from x_init[0] > V, "stall_warm" the warm-started
+# solves; "fail_warm" makes every warm-started solve fail (solved from the naive warm start, then
+# marked failed), "fail_x0_above=V" every solve from x_init[0] > V and "fail_warm_x0_below=V" every
+# warm-started one from x_init[0] < V (solved as asked, then marked failed: status Forced_Failure,
+# the solver's cost and iterations kept). A stalled solve sleeps inside
+# TrajectoryOptimizer.solve, as fatrop spun inside its C code when started from a NaN cost. The patch
+# applies only in TO worker processes, never in the test process itself.
 TO_FAULTS_SOURCE = """
 import multiprocessing
 import os
@@ -55,18 +59,25 @@ _solve = engine.TrajectoryOptimizer.solve
 
 
 def _faulty_solve(self, x_init, horizon, warm_states=None, warm_controls=None, *args, **kwargs):
-    fault = os.environ.get("CACTO_TEST_TO_FAULT", "")
     warm = warm_states is not None or warm_controls is not None
-    stall = fault == "stall" or (fault == "stall_warm" and warm)
-    if fault.startswith("stall_x0="):
-        stall = float(np.asarray(x_init).reshape(-1)[0]) == float(fault.split("=", 1)[1])
+    first = float(np.asarray(x_init).reshape(-1)[0])
+    stall = fail_warm = fail = False
+    for fault in os.environ.get("CACTO_TEST_TO_FAULT", "").split(";"):
+        name, _, value = fault.partition("=")
+        stall = stall or name == "stall" or (name == "stall_warm" and warm)
+        stall = stall or (name == "stall_x0" and first == float(value))
+        stall = stall or (name == "stall_x0_above" and first > float(value))
+        fail_warm = fail_warm or (name == "fail_warm" and warm)
+        fail = fail or (name == "fail_x0_above" and first > float(value))
+        fail = fail or (name == "fail_warm_x0_below" and warm and first < float(value))
     if stall:
         time.sleep(3600)
-    if fault == "fail_warm" and warm:
-        result = _solve(self, x_init, horizon, None, None, *args, **kwargs)
+    if fail_warm:
+        warm_states = warm_controls = None
+    result = _solve(self, x_init, horizon, warm_states, warm_controls, *args, **kwargs)
+    if fail_warm or fail:
         result.success, result.status, result.message = False, "Forced_Failure", "forced by the test"
-        return result
-    return _solve(self, x_init, horizon, warm_states, warm_controls, *args, **kwargs)
+    return result
 
 
 if multiprocessing.current_process().name == "cacto-to-worker":

@@ -21,7 +21,7 @@ from typing import Any
 import torch
 
 from cacto_cli.errors import InternalFailure, Terminated
-from cacto_cli.learning import persistence, to_phase
+from cacto_cli.learning import persistence, to_log, to_phase
 from cacto_cli.learning.metrics import MetricsLog, MetricsSink
 from cacto_cli.learning.phase_checks import check_phase_stored
 from cacto_cli.learning.phase_strategies import PhaseContext
@@ -32,6 +32,7 @@ from cacto_cli.learning.state import StopRequested, initial_state, select_device
 from cacto_cli.learning.to_limits import PhaseExecutors, limit_fields, observe, phase_settings
 from cacto_cli.learning.updates import NetworkUpdater, loss_summary, run_updates
 from cacto_cli.problem import OptimalControlProblem
+from cacto_cli.progress import is_verbose
 from cacto_cli.run_dir import RunDir
 from cacto_cli.settings import TOSettings
 from cacto_cli.to.executor import Executor
@@ -102,15 +103,21 @@ class TrainingLoop:
 
     def run_to_phase(self, pool: Executor) -> dict[str, Any]:
         """Sample, warm-start and solve the iteration's problems, store the solutions in the buffer;
-        returns the TO-phase fields of the metrics row."""
+        returns the TO-phase fields of the metrics row; the phase's failures go to the TO log."""
+        counters = self.state.counters
+        label = f"TO phase {counters.iteration + 1}"
+        # The warm starts of a later phase are the actor of the checkpoint the last iteration wrote.
+        say = self.reporter.line if is_verbose() else None
+        log = to_log.PhaseLog(counters.iteration + 1, label, "naive", counters.updates, say)
         ctx = PhaseContext(
             self.state,
             self.problem,
             self.settings,
             self.reporter,
             pool,
-            f"TO phase {self.state.counters.iteration + 1}",
+            label,
             self.stop_requested,
+            log,
         )
         limits = self.phase_to_settings()
         solved = to_phase.solve_phase(ctx, fallback=self.to_settings.fallback == "naive")
@@ -121,6 +128,10 @@ class TrainingLoop:
         # Right after the buffer took the phase: a phase that stored nothing into an empty buffer stops.
         check_phase_stored(solved.results, len(self.state.buffer), ctx.label, self.reporter.line)
         to_phase.count_phase(self.state, solved, stored)
+        to_log.write_phase(self.run.to_log_path, log)
+        summary = log.summary(self.run.to_log_path)
+        if summary is not None:
+            self.reporter.line(summary)
         return {**to_phase.phase_row(solved, stored), **limit_fields(self.to_settings, limits)}
 
     def run_update_phase(self, count: int) -> dict[str, float]:
@@ -162,6 +173,8 @@ class TrainingLoop:
         schedule_learning_rates(self.state, self.settings)  # from the counter: max_updates may have changed
         counters = self.state.counters
         self.metrics.truncate_after(counters.updates, counters.to_episodes)
+        # The phases the checkpoint holds: a phase logged after it is redone (and logged) again.
+        to_log.truncate_to_checkpoint(self.run.to_log_path, counters.iteration + counters.to_done)
         return path
 
     def finished(self) -> bool:

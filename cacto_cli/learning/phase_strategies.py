@@ -22,6 +22,7 @@ from cacto_cli.learning.biased_sampling import disagreement_scores, draw_biased_
 from cacto_cli.learning.reporting import Reporter
 from cacto_cli.learning.rollout import policy_rollout
 from cacto_cli.learning.state import TrainingState
+from cacto_cli.learning.to_log import CHALLENGER_STAGE, PhaseLog
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.settings import TrainingSettings
 from cacto_cli.to.engine import SolveResult
@@ -42,6 +43,7 @@ class PhaseContext:
     pool: Executor
     label: str  # "TO phase 3", for the lines it prints
     should_stop: Callable[[], bool]
+    log: PhaseLog | None = None  # the phase's lines of the per-problem TO log
 
     @property
     def iteration(self) -> int:
@@ -164,13 +166,18 @@ class NaiveChallenger(PhaseStrategy):
             if math.floor((i + 1) * share) > math.floor(i * share) and not result.fallback
         ]
         started = time.perf_counter()
+        challengers = [tasks[i].naive() for i in chosen]
+        log = ctx.log
         naive = ctx.pool.solve_all(
-            [tasks[i].naive() for i in chosen],
+            challengers,
             value_gradients=True,
             label=f"{ctx.label}, naive challenger",
             fallback=False,
             should_stop=ctx.should_stop,
+            on_result=None if log is None else log.callback(challengers, CHALLENGER_STAGE, chosen),
         )
+        if log is not None:
+            log.add_challenger(challengers, naive, chosen)
         ctx.state.counters.to_timeouts += ctx.pool.last_phase.timeouts
         kept = list(results)
         better = 0

@@ -59,6 +59,7 @@ def start_or_resume(
             if not resume:
                 run.buffer_path.unlink(missing_ok=True)
                 run.metrics_path.unlink(missing_ok=True)
+                run.to_log_path.unlink(missing_ok=True)
                 if reporter is not None:
                     reporter.line(f"{run.path}: no checkpoint yet; the run starts from the beginning")
         yield StartedRun(run, resume, new)

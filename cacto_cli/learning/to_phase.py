@@ -87,9 +87,17 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
     chosen: dict[str, Any] = {}
     for strategy in strategies:
         chosen.update(strategy.choose_states(ctx, problems))
-    warm = next((w for w in (s.warm_starts(ctx, problems) for s in strategies) if w is not None), None)
+    warm, warm_kind = None, ""
+    for strategy in strategies:
+        warm = strategy.warm_starts(ctx, problems)
+        if warm is not None:
+            warm_kind = strategy.name
+            break
     if warm is None:
         raise InternalFailure(f"{ctx.label}: no TO-phase strategy gave warm starts (PHASE_STRATEGIES)")
+    log = ctx.log
+    if log is not None:
+        log.warm_start = warm_kind
     rollout_time = time.perf_counter() - started - float(chosen.get("seconds_biased_sampling", 0.0))
     tasks = [
         OCPTask(x_init=x, horizon=int(h), warm_states=ws, warm_controls=wc, t0_step=int(t0))
@@ -101,10 +109,17 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
     reviewed: dict[str, Any] = {}
     try:
         results = ctx.pool.solve_all(
-            tasks, value_gradients=True, label=ctx.label, fallback=fallback, should_stop=ctx.should_stop
+            tasks,
+            value_gradients=True,
+            label=ctx.label,
+            fallback=fallback,
+            should_stop=ctx.should_stop,
+            on_result=None if log is None else log.callback(tasks),
         )
         phase = ctx.pool.last_phase
         pool_results = list(results)
+        if log is not None:  # before the strategies' review, which may replace results
+            log.add_phase(tasks, results)
         for strategy in strategies:
             results, more = strategy.review(ctx, tasks, results)
             reviewed.update(more)

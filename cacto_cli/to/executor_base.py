@@ -23,7 +23,7 @@ from cacto_cli.errors import InternalFailure
 from cacto_cli.progress import PhaseProgress, is_verbose
 from cacto_cli.settings import ProblemSpec
 from cacto_cli.to.engine import SolveResult
-from cacto_cli.to.phase import PhaseBook, phase_summary, report_phase
+from cacto_cli.to.phase import PhaseBook, ResultCallback, phase_summary, report_phase
 from cacto_cli.to.retry import death_budget, resubmit_after_death
 from cacto_cli.to.slots import Answer, Call, Event, Ready, SlotT
 from cacto_cli.to.tasks import (
@@ -167,18 +167,21 @@ class Executor(ABC, Generic[SlotT]):
         label: str = "TO",
         fallback: bool = False,
         should_stop: Callable[[], bool] | None = None,
+        on_result: ResultCallback | None = None,
     ) -> list[SolveResult]:
         """Solve every task; results in input order, V_x attached as ``value_gradient`` on success.
 
         ``fallback``: a warm-started task that fails is solved again from the naive warm start.
         ``should_stop``: polled while waiting; when it returns True the workers are killed and
-        :class:`PhaseInterrupted` is raised. Counts of the call are in :attr:`last_phase`.
+        :class:`PhaseInterrupted` is raised. ``on_result(index, result, final)``: called in this
+        process as each attempt finishes (``final`` False for a failed attempt whose fallback is
+        queued). Counts of the call are in :attr:`last_phase`.
         """
         if not self._slots:
             name = type(self).__name__
             raise RuntimeError(f"{name}.solve_all needs the pool started: use it as a context manager")
         with PhaseProgress(label, len(tasks), self.progress) as bar:
-            book = PhaseBook(tasks, fallback, bar)
+            book = PhaseBook(tasks, fallback, bar, on_result)
             self.last_phase = book.stats
             self._alone = set()
             idle_since: float | None = None

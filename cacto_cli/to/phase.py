@@ -4,7 +4,7 @@ by input index, the counts, the solvers' output) and the lines a phase leaves on
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -13,16 +13,27 @@ from cacto_cli.to.engine import SolveResult
 from cacto_cli.to.retry import fallback_job, wants_fallback
 from cacto_cli.to.tasks import TIMEOUT_STATUS, Job, OCPTask, PhaseStats
 
+#: Called with (input index, result, final) as each attempt finishes; ``final`` is False for a
+#: failed warm-started attempt whose fallback from the naive warm start is queued.
+ResultCallback = Callable[[int, SolveResult, bool], None]
+
 
 class PhaseBook:
     """What one phase keeps whatever the executor: the queue, the results by input index, the counts,
     the solvers' output; :meth:`finish` takes a job's result (a failed warm start may queue its
-    fallback) and advances ``bar``."""
+    fallback), advances ``bar`` and tells ``on_result``."""
 
-    def __init__(self, tasks: Sequence[OCPTask], fallback: bool, bar: PhaseProgress) -> None:
+    def __init__(
+        self,
+        tasks: Sequence[OCPTask],
+        fallback: bool,
+        bar: PhaseProgress,
+        on_result: ResultCallback | None = None,
+    ) -> None:
         self.tasks = tasks
         self.fallback = fallback
         self.bar = bar
+        self.on_result = on_result
         self.stats = PhaseStats(problems=len(tasks))
         self.results: list[SolveResult | None] = [None] * len(tasks)
         self.pending: deque[Job] = deque(Job(i, task) for i, task in enumerate(tasks))
@@ -61,6 +72,8 @@ class PhaseBook:
         if wants_fallback(job, result, self.fallback):
             stats.fallbacks += 1
             self.pending.appendleft(fallback_job(job, result))
+            if self.on_result is not None:
+                self.on_result(job.index, result, False)
             return
         if job.first is not None:
             result.fallback = True
@@ -75,6 +88,8 @@ class PhaseBook:
         else:
             stats.failed += 1
         self.bar.advance(1, phase_info(stats, self.bar.elapsed))
+        if self.on_result is not None:
+            self.on_result(job.index, result, True)
 
     def ordered(self) -> list[SolveResult]:
         """The results in input order."""

@@ -31,12 +31,17 @@ def horizon_from_t0(system: System, t0: float) -> int:
 
 
 def solve_one(
-    loaded: LoadedConfig, x_init: np.ndarray, t0: float = 0.0
+    loaded: LoadedConfig,
+    x_init: np.ndarray,
+    t0: float = 0.0,
+    warm: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[SolveResult, dict[str, Any]]:
-    """Solve from ``x_init`` at ``t0``; returns the result and its JSON record (without the config)."""
+    """Solve from ``x_init`` at ``t0`` (``warm``: warm-start states and controls, else the naive
+    warm start); returns the result and its JSON record (without the config)."""
     system = loaded.system
     horizon = horizon_from_t0(system, float(t0))
-    task = OCPTask(x_init, horizon, t0_step=system.horizon - horizon)
+    states, controls = (None, None) if warm is None else warm
+    task = OCPTask(x_init, horizon, states, controls, t0_step=system.horizon - horizon)
     with make_executor(loaded.problem_spec, loaded.settings.executor, 1, progress="off") as pool:
         (result,) = pool.solve_all([task], value_gradients=True, label="solve")
     v_x = result.value_gradient
