@@ -5,6 +5,7 @@ solver statuses in sentences (the docs' table included), and ``cacto solve --fro
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import subprocess
@@ -142,6 +143,13 @@ def test_training_logs_every_failed_problem_and_verbose_prints_each(
     record = json.loads(again.stdout)
     assert record["from_log"]["warm_start"] == "policy"
     assert record["total_cost"] == pytest.approx(entries[warm - 1]["first_cost"], rel=1e-6)
+    # A run directory as CONFIG: its configuration, with solver settings changed by --set only.
+    x0 = "-1.0"  # no fault below 0.5 from the naive warm start
+    limited = CliRunner().invoke(app, ["solve", str(run), "--x0", x0, "--set", "to.max_iter=1", "--json"])
+    assert limited.exit_code == 0, limited.output
+    assert json.loads(limited.stdout)["status"] == "Maximum_Iterations_Exceeded"
+    refused = CliRunner().invoke(app, ["solve", str(run), "--x0", x0, "--set", "training.k_s=1"])
+    assert refused.exit_code == 2 and "only to.* and executor.* can change" in refused.output
 
 
 def test_a_phase_redone_on_resume_is_logged_once(tmp_path: Path, faults: Callable[[str], None]) -> None:
@@ -166,6 +174,44 @@ def test_a_phase_redone_on_resume_is_logged_once(tmp_path: Path, faults: Callabl
         return [{k: v for k, v in e.items() if "seconds" not in k} for e in entries]
 
     assert timeless(after) == timeless(before)  # the redone phase logged as the first time
+
+
+def test_a_phase_log_names_challenger_failures_by_episode_and_writes_no_nan(tmp_path: Path) -> None:
+    from cacto_cli.learning import to_log
+
+    def result(status: str, seconds: float, success: bool = False) -> SolveResult:
+        return SolveResult(
+            x_init=np.zeros(1), horizon=20, states=np.zeros((21, 1)), controls=np.zeros((20, 1)),
+            node_costs=np.zeros(21), total_cost=-1.0 if success else math.nan, success=success,
+            status=status, iterations=3, wall_time=seconds, message="m",
+            value_gradient=np.zeros((21, 1)) if success else None,
+        )  # fmt: skip
+
+    said: list[str] = []
+    log = to_log.PhaseLog(3, "TO phase 3", "policy", 40, said.append)
+    tasks = [OCPTask(np.array([float(x)]), 20, t0_step=0) for x in (-1.0, 2.0, 4.0)]
+    challengers = [tasks[0].naive(), tasks[2].naive()]  # episodes 0 and 2 challenged
+    callback = log.callback(challengers, to_log.CHALLENGER_STAGE, [0, 2])
+    results = [result("Solve_Succeeded", 0.1, True), result("fatrop_return_flag_4", 2.5)]
+    for number, r in enumerate(results):
+        callback(number, r, True)
+    log.add_challenger(challengers, results, [0, 2])
+    (entry,) = log.entries
+    assert (entry["episode"], entry["x0"], entry["stage"]) == (2, [4.0], "naive challenger")
+    assert entry["warm_start"] == "naive" and entry["checkpoint"] is None and entry["cost"] is None
+    assert said == [
+        "TO phase 3, naive challenger: episode 2 fatrop_return_flag_4 after 2.50 s from x0 = [4]: "
+        + statuses.describe("fatrop_return_flag_4").rstrip(".")
+    ]
+    path = tmp_path / "to_problems.jsonl"
+    to_log.write_phase(path, log)
+    assert read_log(path)[0]["reproduce"] == f"cacto solve --from-log {path}:1"
+    assert log.summary(path) == (
+        f"TO phase 3: 1 problem logged in {path} (fatrop_return_flag_4 × 1); slowest: "
+        "2.50 s fatrop_return_flag_4 from x0 = [4]; 0.10 s Solve_Succeeded from x0 = [-1]"
+    )
+    to_log.truncate_to_checkpoint(path, 2)  # a checkpoint before phase 3: its line goes
+    assert path.read_text() == ""
 
 
 # --- the executor's per-result callback --------------------------------------------------------------

@@ -126,7 +126,10 @@ def train_command(
         None, "--iterations", help="Stop after this many iterations (resume later with --resume)."
     ),
     verbose: bool = typer.Option(
-        False, "--verbose", "-v", help="Print what the TO solvers print (otherwise counted per phase)."
+        False,
+        "--verbose",
+        "-v",
+        help="Print each failed TO solve as it happens, and what the solvers print (otherwise counted).",
     ),
 ) -> None:
     """Train CACTO-SL: TO phases fill the replay buffer, then critic and actor updates, until max_updates.

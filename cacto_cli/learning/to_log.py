@@ -71,8 +71,8 @@ class PhaseLog:
     checkpoint: int | None
     say: Callable[[str], None] | None = None
     entries: list[dict[str, Any]] = field(default_factory=list)
-    _first: dict[tuple[str, int], SolveResult] = field(default_factory=dict)
-    _seconds: list[tuple[float, np.ndarray, str]] = field(default_factory=list)
+    _first: dict[tuple[str, int], SolveResult] = field(default_factory=dict, init=False)
+    _seconds: list[tuple[float, np.ndarray, str]] = field(default_factory=list, init=False)
 
     def callback(
         self, tasks: Sequence[OCPTask], stage: str = PHASE_STAGE, episodes: Sequence[int] | None = None
