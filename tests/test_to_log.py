@@ -183,7 +183,7 @@ def test_a_phase_log_names_challenger_failures_by_episode_and_writes_no_nan(tmp_
         return SolveResult(
             x_init=np.zeros(1), horizon=20, states=np.zeros((21, 1)), controls=np.zeros((20, 1)),
             node_costs=np.zeros(21), total_cost=-1.0 if success else math.nan, success=success,
-            status=status, iterations=3, wall_time=seconds, message="m",
+            status=status, iterations=3, wall_time=seconds, message=f"solver returned {status}",
             value_gradient=np.zeros((21, 1)) if success else None,
         )  # fmt: skip
 

@@ -49,11 +49,10 @@ def stored(result: SolveResult) -> bool:
     return result.success and result.value_gradient is not None
 
 
-def status_words(result: SolveResult) -> str:
-    """The result's status, with the first attempt's for a fallback."""
-    if result.fallback and result.first_status:
-        return f"{result.first_status}, then {result.status} from the naive warm start"
-    return result.status
+def informative(result: SolveResult) -> bool:
+    """Whether the result's message says more than its status (which the sentence explains)."""
+    message = result.message.strip()
+    return bool(message) and message != f"solver returned {result.status}" and result.status != TIMEOUT_STATUS
 
 
 @dataclass
@@ -90,9 +89,12 @@ class PhaseLog:
                 return
             then = "; solved again from the naive warm start" if not final else ""
             where = f"{self.label}{'' if stage == PHASE_STAGE else ', ' + stage}"
+            words = describe(result.status).rstrip(".")
+            if informative(result):
+                words += f" ({' '.join(result.message.split())[:200]})"
             self.say(
                 f"{where}: episode {index} {result.status} after {result.wall_time:.2f} s from "
-                f"x0 = {_vector(x0)}: {describe(result.status).rstrip('.')}{then}"
+                f"x0 = {_vector(x0)}: {words}{then}"
             )
 
         return on_result
