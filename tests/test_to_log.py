@@ -120,6 +120,8 @@ def test_training_logs_every_failed_problem_and_verbose_prints_each(
     assert f"TO phase 1: {len(first)} problem" in out.output and f"logged in {log}" in out.output
     assert f"TO phase 2: {len(second)} problems logged in {log}" in out.output
     assert "slowest: 1.50 s timeout from x0 = [" in out.output
+    failed = sum(not e["stored"] for e in entries)
+    assert f"TO episodes ({failed} failed, listed in {log}); run directory" in out.output
 
     # cacto solve --from-log solves the logged problem again: the same status, cost and iterations.
     naive = next(

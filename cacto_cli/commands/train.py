@@ -12,7 +12,7 @@ from cacto_cli.commands._app import app, run_command
 from cacto_cli.config import apply_overrides, build_problem_parts, read_yaml, resolve_settings
 from cacto_cli.errors import ConfigError, RunDirExistsError, UserInputError
 from cacto_cli.progress import set_verbose
-from cacto_cli.run_dir import RunDir
+from cacto_cli.run_dir import TO_LOG_FILE, RunDir
 from cacto_cli.settings import RESUMABLE_KEYS, check_workers, resolve_workers
 from cacto_cli.to.executor import check_executor
 
@@ -147,9 +147,13 @@ def train_command(
         )
         raise typer.Exit(130 if outcome.stopped_by_signal == signal.SIGINT else 143)
     state = "finished" if outcome.finished else "paused"
+    log = outcome.run_dir / TO_LOG_FILE
+    failed = f"{outcome.to_failures} failed" + (
+        f", listed in {log}" if outcome.to_failures and log.is_file() else ""
+    )
     typer.echo(
         f"{state}: {outcome.updates} updates, {outcome.to_episodes} TO episodes "
-        f"({outcome.to_failures} failed); run directory {outcome.run_dir}"
+        f"({failed}); run directory {outcome.run_dir}"
     )
     if not outcome.finished:
         typer.echo(f"continue with: cacto train --resume {outcome.run_dir}")
