@@ -206,7 +206,7 @@ def solve_command(
         None, "--x0", help="Initial state as comma-separated numbers, e.g. 10,0,0,0.", show_default=False
     ),
     t0: float | None = typer.Option(
-        None, "--t0", help="Initial time in seconds (on the dt grid); H = T - t0/dt. [default: 0]"
+        None, "--t0", help="Initial time in seconds (on the dt grid); H = T - t0/dt (default 0)."
     ),
     from_log: str | None = typer.Option(
         None,
@@ -219,11 +219,11 @@ def solve_command(
     plot: Path | None = typer.Option(None, "--plot", help="Draw the trajectory on the cost landscape (PNG)."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Print what the solver printed."),
 ) -> None:
-    """Solve one trajectory optimization problem from X0 with the naive warm start, or a problem of a
-    run's TO log (--from-log) with the warm start it had.
+    """Solve one trajectory optimization problem from X0 with the naive warm start,
+    or a problem of a run's TO log (--from-log) with the warm start it had.
 
-    Prints the optimal cost, the solver status (and what it means), iterations, solve time and the
-    value gradient V_x(0) from the DDP backward pass.
+    Prints the optimal cost, the solver status (and what it means), iterations,
+    solve time and the value gradient V_x(0) from the DDP backward pass.
     """
     out = run_command(solve_problem, config, x0, t0, from_log, list(overrides or []), plot)
     if as_json:
