@@ -145,6 +145,12 @@ def test_training_logs_every_failed_problem_and_verbose_prints_each(
     record = json.loads(again.stdout)
     assert record["from_log"]["warm_start"] == "policy"
     assert record["total_cost"] == pytest.approx(entries[warm - 1]["first_cost"], rel=1e-6)
+    # --naive: the fallback's attempt, from the naive warm start, which solved it.
+    assert entries[warm - 1]["reproduce_fallback"] == f"cacto solve --from-log {log}:{warm} --naive"
+    second_try = CliRunner().invoke(app, ["solve", "--from-log", f"{log}:{warm}", "--naive", "--json"])
+    fallback = json.loads(second_try.stdout)
+    assert fallback["status"] == "Solve_Succeeded" and fallback["from_log"]["status"] == "Solve_Succeeded"
+    assert fallback["total_cost"] == pytest.approx(entries[warm - 1]["cost"], rel=1e-9)
     # A run directory as CONFIG: its configuration, with solver settings changed by --set only.
     x0 = "-1.0"  # no fault below 0.5 from the naive warm start
     limited = CliRunner().invoke(app, ["solve", str(run), "--x0", x0, "--set", "to.max_iter=1", "--json"])
@@ -329,3 +335,5 @@ def test_from_log_with_a_config_or_x0_is_refused() -> None:
     assert out.exit_code == 2 and "drop CONFIG, --x0 and --t0" in out.output
     out = CliRunner().invoke(app, ["solve"])
     assert out.exit_code == 2 and "or --from-log LOG:LINE" in out.output
+    out = CliRunner().invoke(app, ["solve", TOY, "--x0", "1", "--naive"])
+    assert out.exit_code == 2 and "--naive goes with --from-log" in out.output

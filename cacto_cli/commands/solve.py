@@ -76,11 +76,15 @@ def solve_from_config(
 
 
 def solve_from_log(
-    spec: str, overrides: list[str] | None = None, plot: str | Path | None = None
+    spec: str,
+    overrides: list[str] | None = None,
+    plot: str | Path | None = None,
+    naive: bool = False,
 ) -> dict[str, Any]:
     """Solve again the problem of line ``LINE`` of a run's TO log (``spec``: ``LOG:LINE``): its
     initial state and start step, the run's configuration, and its warm start (the actor of the
-    checkpoint the phase rolled out, when that checkpoint is still there; else the naive one)."""
+    checkpoint the phase rolled out, when that checkpoint is still there; else the naive one).
+    ``naive``: from the naive warm start, as a fallback's second attempt was."""
     from cacto_cli.learning.to_log import read_entry
 
     if plot is not None:
@@ -98,7 +102,7 @@ def solve_from_log(
             f"--from-log {spec}: line {number} has t0_step + horizon = "
             f"{entry['t0_step'] + entry['horizon']}, the run's horizon is {system.horizon}"
         )
-    warm, note = _logged_warm_start(run, loaded, entry, x_init)
+    warm, note = (None, "") if naive else _logged_warm_start(run, loaded, entry, x_init)
     t0 = entry["t0_step"] * system.dt
     result, record = solve_one(loaded, x_init, t0, warm)
     out = _finish(loaded, str(run.path), result, record, plot)
@@ -182,14 +186,19 @@ def solve_problem(
     from_log: str | None,
     overrides: list[str],
     plot: Path | None,
+    naive: bool = False,
 ) -> dict[str, Any]:
     """``cacto solve``'s arguments checked, then :func:`solve_from_config` or :func:`solve_from_log`."""
+    if naive and from_log is None:
+        raise UserInputError(
+            "--naive goes with --from-log (a solve from --x0 starts from the naive warm start)"
+        )
     if from_log is not None:
         if config is not None or x0 is not None or t0 is not None:
             raise UserInputError(
                 "--from-log takes the run, x0 and t0 from the log's line; drop CONFIG, --x0 and --t0"
             )
-        return solve_from_log(from_log, overrides, plot)
+        return solve_from_log(from_log, overrides, plot, naive)
     if config is None or x0 is None:
         raise UserInputError(
             "missing CONFIG (a YAML file or a run directory) and --x0, or --from-log LOG:LINE"
@@ -214,6 +223,9 @@ def solve_command(
         help="Solve again line LINE of a run's TO log: RUN/to_problems.jsonl:LINE.",
         show_default=False,
     ),
+    naive: bool = typer.Option(
+        False, "--naive", help="With --from-log: from the naive warm start, as the fallback was solved."
+    ),
     overrides: list[str] = typer.Option(None, "--set", help="Override a config key: KEY=VALUE (repeatable)."),
     as_json: bool = typer.Option(False, "--json", help="Print the result (with the trajectory) as JSON."),
     plot: Path | None = typer.Option(None, "--plot", help="Draw the trajectory on the cost landscape (PNG)."),
@@ -225,7 +237,7 @@ def solve_command(
     Prints the optimal cost, the solver status (and what it means), iterations,
     solve time and the value gradient V_x(0) from the DDP backward pass.
     """
-    out = run_command(solve_problem, config, x0, t0, from_log, list(overrides or []), plot)
+    out = run_command(solve_problem, config, x0, t0, from_log, list(overrides or []), plot, naive)
     if as_json:
         typer.echo(json.dumps(out, indent=2))
     else:

@@ -173,6 +173,8 @@ def write_phase(path: Path, log: PhaseLog) -> None:
     for entry in log.entries:
         number = len(kept) + 1
         entry["reproduce"] = f"cacto solve --from-log {path}:{number}"
+        if entry["fallback"]:  # the second attempt, from the naive warm start
+            entry["reproduce_fallback"] = f"{entry['reproduce']} --naive"
         kept.append(json.dumps(entry, allow_nan=False))
     atomic_write_text(path, "".join(f"{line}\n" for line in kept))
 
