@@ -157,7 +157,9 @@ def test_training_logs_every_failed_problem_and_verbose_prints_each(
     assert limited.exit_code == 0, limited.output
     assert json.loads(limited.stdout)["status"] == "Maximum_Iterations_Exceeded"
     refused = CliRunner().invoke(app, ["solve", str(run), "--x0", x0, "--set", "training.k_s=1"])
-    assert refused.exit_code == 2 and "only to.* and executor.* can change" in refused.output
+    assert (
+        refused.exit_code == 2 and "training.k_s: a run directory's configuration is fixed" in refused.output
+    )
 
 
 def test_a_phase_redone_on_resume_is_logged_once(tmp_path: Path, faults: Callable[[str], None]) -> None:

@@ -11,14 +11,11 @@ import typer
 
 from cacto_cli.commands._app import app, err_console, run_command
 from cacto_cli.commands.options import parse_state
-from cacto_cli.config import LoadedConfig, apply_overrides, load_config, load_resolved, resolve_settings
+from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.run_dir import RunDir
 from cacto_cli.to.single import solve_one
 from cacto_cli.to.statuses import describe
-
-# The sections ``--set`` may change for a run directory's problem: how it is solved, not which.
-RUN_OVERRIDABLE = ("to.", "executor.")
 
 
 def check_plot_format(plot: str | Path) -> None:
@@ -35,18 +32,10 @@ def check_plot_format(plot: str | Path) -> None:
 
 
 def run_problem(run: RunDir, overrides: list[str]) -> LoadedConfig:
-    """A run directory's system and cost, with ``to.*``/``executor.*`` overrides (only those)."""
-    for text in overrides:
-        key = text.split("=", 1)[0].strip()
-        if not key.startswith(RUN_OVERRIDABLE):
-            raise UserInputError(
-                f"--set {key}: a run directory's problem is fixed; only to.* and executor.* can change"
-            )
-    if not overrides:
-        return run.loaded
-    data = apply_overrides(run.resolved, overrides)
-    source = str(run.config_path)
-    return load_resolved(resolve_settings(data, source).to_dict(), source, run.layout)
+    """A run directory's system and cost, with the ``--set`` an evaluation accepts (``executor.*``
+    and the ``to`` keys that change how a problem is solved, not which: RunDir.use_overrides)."""
+    run.use_overrides(overrides)
+    return run.loaded
 
 
 def _loaded(config: str | Path, overrides: list[str]) -> LoadedConfig:
