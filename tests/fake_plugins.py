@@ -128,3 +128,73 @@ def cacto_register_costs():
         CostPlugin("edge_cost", "NaN left of x = -5, minimum beyond it", {}, build_edge_cost),
     ]
 """
+
+# An acrobot written as a new user would (two links, the torque at the elbow only, q = 0 hanging
+# down) with a cost that brings the tip up: an underactuated system whose TO phases fail in every way
+# a real plugin's do (fatrop's line search, diverged policy warm starts, solves that never return).
+ACROBOT_SOURCE = """
+import math
+
+import casadi as ca
+
+from cacto_cli import hookimpl
+from cacto_cli.contracts import Cost, CostPlugin, Dynamics, SystemPlugin
+
+TASK = {
+    "dt": 0.05,
+    "horizon": 100,
+    "integrator": "semi_implicit_euler",
+    "sampling_low": [-math.pi, -math.pi, -4.0, -4.0],
+    "sampling_high": [math.pi, math.pi, 4.0, 4.0],
+    "control_max": [4.0],
+}
+
+
+def build_acrobot(options):
+    # Unit masses and lengths, centres of mass at mid-link, thin-rod inertias, g = 9.81.
+    m, l, c, inertia, g = 1.0, 1.0, 0.5, 1.0 / 12.0, 9.81
+    x, u = ca.SX.sym("x", 4), ca.SX.sym("u", 1)
+    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+    d11 = m * c**2 + m * (l**2 + c**2 + 2 * l * c * ca.cos(q2)) + 2 * inertia
+    d12 = m * (c**2 + l * c * ca.cos(q2)) + inertia
+    d22 = m * c**2 + inertia
+    coriolis1 = -m * l * c * ca.sin(q2) * (w2**2 + 2 * w1 * w2)
+    coriolis2 = m * l * c * ca.sin(q2) * w1**2
+    gravity2 = m * c * g * ca.sin(q1 + q2)
+    gravity1 = (m * c + m * l) * g * ca.sin(q1) + gravity2
+    r1, r2 = -coriolis1 - gravity1, u[0] - coriolis2 - gravity2
+    det = d11 * d22 - d12**2
+    accelerations = ca.vertcat((d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det)
+    f = ca.Function("f", [x, u], [ca.vertcat(w1, w2, accelerations)], ["x", "u"], ["x_dot"])
+    tip = ca.vertcat(l * ca.sin(q1) + l * ca.sin(q1 + q2), -l * ca.cos(q1) - l * ca.cos(q1 + q2))
+    return Dynamics(
+        state_names=("q1", "q2", "w1", "w2"),
+        control_names=("tau",),
+        continuous=f,
+        second_order=True,
+        end_effector=ca.Function("p", [x], [tip], ["x"], ["p"]),
+        angle_states=("q1", "q2"),
+    )
+
+
+def build_tip_up(system, options):
+    x, u = ca.SX.sym("x", system.n), ca.SX.sym("u", system.m)
+    miss = system.end_effector(x) - ca.DM([0.0, 2.0])
+    ratio = u / ca.DM(list(system.control_max))
+    effort = 0.01 * ca.sumsqr(ratio) + ca.sum1(ratio**10)  # quadratic, and steep past the bound
+    return Cost(
+        name="tip_up",
+        running=ca.Function("l", [x, u], [ca.sumsqr(miss) + effort]),
+        terminal=ca.Function("l_T", [x], [10.0 * ca.sumsqr(miss)]),
+    )
+
+
+@hookimpl
+def cacto_register_systems():
+    return [SystemPlugin("acrobot", "acrobot, elbow torque", {}, build_acrobot, task_defaults=TASK)]
+
+
+@hookimpl
+def cacto_register_costs():
+    return [CostPlugin("tip_up", "the acrobot's tip straight up", {}, build_tip_up)]
+"""

@@ -16,9 +16,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from tiny_runs import TINY_TOY
+from fake_plugins import ACROBOT_SOURCE, write_distribution
+from tiny_runs import SMALL_NETS, TINY_TOY
 from typer.testing import CliRunner
 
+from cacto_cli import plugins
 from cacto_cli.app import app
 from cacto_cli.commands.train import start_training
 from cacto_cli.config import load_config
@@ -222,6 +224,47 @@ def test_a_phase_log_names_challenger_failures_by_episode_and_writes_no_nan(tmp_
     )
     to_log.truncate_to_checkpoint(path, 2)  # a checkpoint before phase 3: its line goes
     assert path.read_text() == ""
+
+
+def test_a_new_plugins_real_failures_are_each_logged(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No injected faults: an acrobot written as a user would (fake_plugins.ACROBOT_SOURCE) fails in
+    its own ways, and the log holds every failure, fallback and timeout the metrics count."""
+    root = write_distribution(
+        tmp_path / "acrobot", ACROBOT_SOURCE, dist="acrobot", module="acrobot_plugin", entry_name="acrobot"
+    )
+    monkeypatch.syspath_prepend(str(root))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")]))
+    plugins.clear_registry_cache()
+    config = tmp_path / "acrobot.yaml"
+    config.write_text("system:\n  name: acrobot\ncost:\n  name: tip_up\n")
+    run = tmp_path / "run"
+    overrides = [
+        "training.e_update=20",
+        "training.updates_per_iteration=[50, 50]",
+        "training.max_updates=100",
+        "training.batch_size=32",
+        "training.checkpoint_every=50",
+        "training.tracking=none",
+        "to.max_seconds=3",
+        *SMALL_NETS,
+    ]
+    try:
+        start_training(config, run, seed=6, overrides=overrides, reporter=Reporter(quiet=True))
+    finally:
+        plugins.clear_registry_cache()
+        sys.modules.pop("acrobot_plugin", None)
+    entries = read_log(run / "to_problems.jsonl")
+    rows = iteration_rows(run)
+    for iteration, row in rows.items():
+        mine = [e for e in entries if e["iteration"] == iteration]
+        assert sum(not e["stored"] for e in mine) == row["to_failures_iteration"]
+        assert sum(e["fallback"] for e in mine) == row["to_fallbacks"]
+        assert sum(e["first_status"] == DIVERGED_STATUS for e in mine) == row["to_diverged_warm_starts"]
+        assert timeouts(mine) == row["to_timeouts"]
+    # Seed 6 draws, for the naive first phase, a state whose solve never returns and one where
+    # fatrop's line search fails.
+    assert {e["status"] for e in entries if e["iteration"] == 1} == {"fatrop_return_flag_4", TIMEOUT_STATUS}
+    assert all(e["status"] in statuses.STATUSES for e in entries)  # each explained
 
 
 # --- the executor's per-result callback --------------------------------------------------------------
