@@ -111,6 +111,7 @@ def test_training_logs_every_failed_problem_and_verbose_prints_each(
     for number, e in enumerate(entries, start=1):
         assert e["t0_step"] + e["horizon"] == 20 and len(e["x0"]) == 1
         assert e["status_text"] == statuses.describe(e["status"])
+        assert (e["max_iter"], e["max_seconds"]) == (500, 1.5)  # the phase's limits
         assert e["reproduce"] == f"cacto solve --from-log {log}:{number}"
         if e["status"] == TIMEOUT_STATUS:
             assert e["cost"] is None and "to.max_seconds = 1.5 s" in e["message"]
@@ -319,18 +320,16 @@ def test_on_result_reports_every_attempt_on_ray() -> None:
 # --- statuses in sentences ---------------------------------------------------------------------------
 
 
-def _status_literals(module: Any) -> set[str]:
+def _status_literals(path: Path) -> set[str]:
     """The status names a module spells out (Capitalised_Words_With_Underscores)."""
-    source = Path(module.__file__).read_text()
-    return set(re.findall(r"\"([A-Z][a-z]+(?:_[A-Za-z]+)+)\"", source))
+    return set(re.findall(r"\"([A-Z][a-z]+(?:_[A-Za-z]+)+)\"", path.read_text()))
 
 
 def test_every_status_the_engine_and_the_pools_return_has_a_sentence() -> None:
-    from cacto_cli.to import tasks, worker
-
     returned = {engine.TIMEOUT_STATUS, *engine.IPOPT_SUCCESS, *engine.FATROP_STATUS.values()}
-    for module in (engine, tasks, worker):
-        returned |= _status_literals(module)
+    for path in (REPO / "cacto_cli" / "to").glob("*.py"):
+        if path.name != "statuses.py":
+            returned |= _status_literals(path)
     returned -= {engine.IPOPT_TIMEOUT}  # reported as timeout
     # fatrop's flags the engine does not name itself (1 below max_iter, 3-6, none).
     returned |= {f"{statuses.FATROP_FLAG_PREFIX}{flag}" for flag in (-1, 1, 3, 4, 5, 6)}
@@ -373,6 +372,19 @@ def test_bad_from_log_input_is_one_line_exit_2(tmp_path: Path, spec: str, says: 
     assert out.exit_code == 2, out.output
     errors = [line for line in out.output.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and says in errors[0] and "Traceback" not in out.output
+
+
+def test_from_log_solves_with_the_logged_phases_measured_limits(tmp_path: Path) -> None:
+    from cacto_cli.commands.solve import phase_limit_overrides
+    from cacto_cli.run_dir import RunDir
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.yaml").write_text(Path(TOY).read_text().replace("max_iter: 500", "max_iter: auto"))
+    entry = {"max_iter": 37, "max_seconds": 2.5}
+    # Only the auto limit takes the phase's value; an explicit one, or one the command sets, stays.
+    assert phase_limit_overrides(RunDir.open(run), entry, []) == ["to.max_iter=37"]
+    assert phase_limit_overrides(RunDir.open(run), entry, ["to.max_iter=9"]) == []
 
 
 def test_from_log_with_a_config_or_x0_is_refused() -> None:

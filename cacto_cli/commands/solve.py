@@ -14,6 +14,7 @@ from cacto_cli.commands.options import parse_state
 from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.errors import InvalidArgument, UserInputError
 from cacto_cli.run_dir import RunDir
+from cacto_cli.settings import AUTO
 from cacto_cli.to.single import solve_one
 from cacto_cli.to.statuses import describe
 
@@ -83,7 +84,7 @@ def solve_from_log(
     if not RunDir.is_run_dir(folder):
         raise UserInputError(f"--from-log {spec}: {folder} is not a run directory (no config.yaml)")
     run = RunDir.open(folder)
-    loaded = run_problem(run, list(overrides or []))
+    loaded = run_problem(run, [*phase_limit_overrides(run, entry, overrides or []), *(overrides or [])])
     system = loaded.system
     x_init = parse_state(",".join(repr(float(v)) for v in entry["x0"]), system.state_names)
     if entry["horizon"] + entry["t0_step"] != system.horizon:
@@ -108,6 +109,19 @@ def solve_from_log(
         "note": note,
     }
     return out
+
+
+def phase_limit_overrides(run: RunDir, entry: dict[str, Any], overrides: list[str]) -> list[str]:
+    """``--set`` of the limits the logged phase ran with, for the run's ``auto`` limits that the
+    command's own ``--set`` leaves alone (a measured limit changes from phase to phase)."""
+    given = {text.split("=", 1)[0].strip() for text in overrides}
+    to = run.built.settings.to
+    limits = []
+    for key, value in (("max_iter", to.max_iter), ("max_seconds", to.max_seconds)):
+        logged = entry.get(key)
+        if value == AUTO and f"to.{key}" not in given and isinstance(logged, (int, float)):
+            limits.append(f"to.{key}={logged}")
+    return limits
 
 
 def _logged_warm_start(

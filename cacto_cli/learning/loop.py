@@ -108,7 +108,9 @@ class TrainingLoop:
         label = f"TO phase {counters.iteration + 1}"
         # The warm starts of a later phase are the actor of the checkpoint the last iteration wrote.
         say = self.reporter.line if is_verbose() else None
+        limits = self.phase_to_settings()
         log = to_log.PhaseLog(counters.iteration + 1, label, "naive", counters.updates, say)
+        log.limits = (limits.iteration_limit, limits.seconds_limit)
         ctx = PhaseContext(
             self.state,
             self.problem,
@@ -119,7 +121,6 @@ class TrainingLoop:
             self.stop_requested,
             log,
         )
-        limits = self.phase_to_settings()
         solved = to_phase.solve_phase(ctx, fallback=self.to_settings.fallback == "naive")
         self.state.to_limits = observe(
             self.to_settings, self.state.to_limits, solved.pool_results, self.state.counters.iteration + 1

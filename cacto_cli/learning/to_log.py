@@ -69,6 +69,7 @@ class PhaseLog:
     warm_start: str
     checkpoint: int | None
     say: Callable[[str], None] | None = None
+    limits: tuple[int, float] | None = None  # the phase's to.max_iter and to.max_seconds
     entries: list[dict[str, Any]] = field(default_factory=list)
     _first: dict[tuple[str, int], SolveResult] = field(default_factory=dict, init=False)
     _seconds: list[tuple[float, np.ndarray, str]] = field(default_factory=list, init=False)
@@ -135,6 +136,9 @@ class PhaseLog:
             "cost": _finite(result.total_cost),
             "message": result.message,
             "diagnosis": result.diagnosis,
+            # The phase's limits (measured ones with to.max_iter/max_seconds: auto).
+            "max_iter": None if self.limits is None else self.limits[0],
+            "max_seconds": None if self.limits is None else self.limits[1],
             "fallback": result.fallback,
             "first_status": result.first_status or None,
             "first_status_text": describe(result.first_status) if result.first_status else None,
