@@ -233,6 +233,7 @@ def run_crocoddyl(
                 "success": found["converged"],
                 "u_ratio": float((np.abs(us) / u_max).max()),
                 "crocoddyl_cost": found["cost"],
+                "model_seconds": found.get("model_seconds", math.nan),
             }
         )
     return {

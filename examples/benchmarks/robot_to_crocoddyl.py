@@ -40,11 +40,22 @@ class RobotNode(crocoddyl.ActionModelAbstract):
         self.dt = float(request["dt"])
         self.damping = np.asarray(request["damping"], dtype=float)
         self.cost, self.terminal = cost, terminal
+        self.seconds = 0.0  # spent in calc and calcDiff (Python, pinocchio and CasADi calls)
         if not terminal:
             u_max = np.asarray(request["u_max"], dtype=float)
             self.u_lb, self.u_ub = -u_max, u_max
 
     def calc(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        started = time.perf_counter()
+        self._calc(data, x, u)
+        self.seconds += time.perf_counter() - started
+
+    def calcDiff(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:
+        started = time.perf_counter()
+        self._calc_diff(data, x, u)
+        self.seconds += time.perf_counter() - started
+
+    def _calc(self, data: Any, x: np.ndarray, u: np.ndarray | None) -> None:
         n, dt = self.n, self.dt
         q, v = x[:n], x[n:]
         if self.terminal or u is None:
@@ -56,7 +67,7 @@ class RobotNode(crocoddyl.ActionModelAbstract):
         data.xnext = np.concatenate([q + dt * v_next, v_next])
         data.cost = float(self.cost(x, u)[0])
 
-    def calcDiff(self, data: Any, x: np.ndarray, u: np.ndarray | None = None) -> None:
+    def _calc_diff(self, data: Any, x: np.ndarray, u: np.ndarray | None) -> None:
         n, dt = self.n, self.dt
         if self.terminal or u is None:
             _, l_x, l_xx = self.cost(x)
@@ -93,12 +104,14 @@ def solve_all(request: dict[str, Any]) -> list[dict[str, Any]]:
         solver.th_stop = float(request["th_stop"])
         xs = [x0.copy() for _ in range(horizon + 1)]
         us = [np.zeros(n) for _ in range(horizon)]
+        running.seconds = terminal.seconds = 0.0
         started = time.perf_counter()
         converged = solver.solve(xs, us, int(request["max_iter"]), False)
         seconds = time.perf_counter() - started
         results.append(
             {
                 "seconds": seconds,
+                "model_seconds": running.seconds + terminal.seconds,
                 "iterations": int(solver.iter),
                 "converged": bool(converged),
                 "cost": float(solver.cost),

@@ -12,6 +12,7 @@ from typing import Any
 
 ROBOTS = ("manipulator_3dof", "ur5")
 LIMIT_SLACK = 1e-6  # |u| ≤ (1 + slack)·u_max counts as respecting the limit (solver tolerances)
+TIE = 1e-6  # costs this close (relative, the solvers' tolerance) count as equal in "ours ≤ its"
 
 
 def median(values: list[float]) -> float:
@@ -34,7 +35,7 @@ def compare(first: dict[str, Any], other: dict[str, Any], within_limits: bool = 
         "cost_diff": median([b["cost"] - a["cost"] for a, b in both]),
         "first_cost": median([a["cost"] for a, _ in both]),
         "other_cost": median([b["cost"] for _, b in both]),
-        "first_lower": sum(a["cost"] <= b["cost"] + 1e-9 * abs(b["cost"]) for a, b in both),
+        "first_lower": sum(a["cost"] <= b["cost"] + TIE * max(abs(b["cost"]), 1.0) for a, b in both),
         "both": len(both),
     }
 
@@ -100,6 +101,13 @@ def print_system(name: str, config: str, methods: dict[str, dict[str, Any]], see
             f" trajectory, max relative difference {croc['cost_check']:.1e}; its states against the engine's"
             f" dynamics on its controls, max |dx| {croc['dynamics_check']:.1e}"
         )
+        share = median([s.get("model_seconds", math.nan) / s["seconds"] for s in croc["solves"]])
+        if math.isfinite(share):
+            print(
+                f"BoxFDDP's time in its Python action model (pinocchio and CasADi calls, calc and calcDiff):"
+                f" median {100 * share:.0f} % of a solve; the rest (its C++ solver alone) median"
+                f" {median([s['seconds'] - s['model_seconds'] for s in croc['solves']]):.3f} s per solve"
+            )
 
 
 IPOPT_TWIN = "ipopt (same NLP)"
@@ -110,11 +118,11 @@ def engine_line(name: str, label: str, found: dict[str, Any]) -> None:
     solves = found["solves"]
     solved = sum(s["success"] for s in solves)
     ok = sum(respected(s) for s in solves)
-    worst = max((s["u_ratio"] for s in solves if math.isfinite(s["u_ratio"])), default=math.nan)
+    worst = max((s["u_ratio"] for s in solves if s["success"]), default=math.nan)
     slowest = max(s["seconds"] for s in solves)
     print(
         f"{name} [{label}, {found['solver']}]: solved {solved}/{len(solves)}, solved within the"
-        f" limits {ok}/{len(solves)} (max |u|/u_max {worst:.3g}), slowest solve {slowest:.2f} s"
+        f" limits {ok}/{len(solves)} (max |u|/u_max of the solved {worst:.3g}), slowest solve {slowest:.2f} s"
         f" (to.max_seconds {found['max_seconds']:g})"
     )
 
