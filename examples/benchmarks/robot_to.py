@@ -97,7 +97,7 @@ def measure(request: dict[str, Any]) -> dict[str, Any]:
         )
     to = loaded.settings.to
     shape = {"horizon": horizon, "dt": system.dt, "u_max": u_max.tolist()}
-    return {"solver": to.solver, "max_seconds": to.max_seconds, "build": build, "solves": solves, **shape}
+    return {"solver": to.solver, "max_seconds": to.seconds_limit, "build": build, "solves": solves, **shape}
 
 
 def in_fresh_process(request: dict[str, Any], timeout: float) -> dict[str, Any]:
@@ -176,7 +176,7 @@ def robot_request(
         "dt": system.dt,
         "horizon": system.horizon,
         "u_max": list(system.control_max),
-        "max_iter": loaded.settings.to.max_iter,
+        "max_iter": loaded.settings.to.iteration_limit,
         "th_stop": 1e-9,
         "states": states,
         **files,
