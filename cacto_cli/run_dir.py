@@ -66,6 +66,7 @@ EVALUATION_TO_KEYS = (
     "fallback",
     "warm_start_limit",
     "stationary_retry",
+    "watchdog",
 )
 
 

@@ -41,6 +41,8 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         # On by default since it was introduced; it changes only solves that stop at once at a
         # naive guess that is not a minimum, so existing runs keep their hashes and cache keys.
         "stationary_retry": True,
+        # The solvers' own default (on) until it was introduced.
+        "watchdog": True,
     },
     "training": {
         "e_update": 200,

@@ -113,6 +113,11 @@ class TOSettings:
         "a warm start beyond this multiple of the sampling box or of `control_max` is not used",
         in_range(1.0, 1e6),
     )
+    watchdog: bool = setting(
+        True,
+        "the solver's watchdog: after 10 shortened steps in a row, up to 3 full steps taken unchecked; "
+        "false turns it off, see [Solves that never return](#solves-that-never-return)",
+    )
     stationary_retry: bool = setting(
         True,
         "a naive-warm-started solve that stops after 0 or 1 iterations is solved again from slightly "
@@ -337,6 +342,7 @@ RESUMABLE_KEYS = (
     ("to", "fallback"),
     ("to", "warm_start_limit"),
     ("to", "stationary_retry"),
+    ("to", "watchdog"),
     ("training", "tracking"),
 )
 

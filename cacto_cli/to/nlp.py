@@ -41,6 +41,8 @@ def solver_options(
         }
         if warm_multipliers:
             settings["ipopt"]["warm_start_init_point"] = "yes"
+        if not opts.watchdog:
+            settings["ipopt"]["watchdog_shortened_iter_trigger"] = 0
         if opts.hessian == "limited-memory":
             settings["ipopt"]["hessian_approximation"] = "limited-memory"
         elif opts.hessian == "gauss-newton":
@@ -58,6 +60,11 @@ def solver_options(
             "tol_acceptable": opts.acceptable_tol,
             "max_iter": opts.iteration_limit,
         }
+        if not opts.watchdog:
+            # fatrop's watchdog takes up to 3 full steps without a line search; from a diverging
+            # iterate (controls ~1e5 x control_max) the next search direction's inertia correction,
+            # which fatrop does not bound (IPOPT stops at max_hessian_perturbation), never returned.
+            settings["fatrop"]["watchdog_shortened_iter_trigger"] = 0
     return settings
 
 

@@ -103,7 +103,8 @@ _FATROP_FAILED = {
 _CACTO_FAILED = {
     engine.TIMEOUT_STATUS: (
         "the solve ran past to.max_seconds and was stopped; raise to.max_seconds or find why it "
-        "is slow (cacto solve --verbose)."
+        "is slow (cacto solve --verbose); a fatrop solve that never returned may end by itself with "
+        "to.watchdog: false."
     ),
     "Error_In_Evaluation": (
         "CasADi raised an error while evaluating the NLP's functions; the message names it."
