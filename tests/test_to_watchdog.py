@@ -3,6 +3,8 @@ to iterates from which they never returned; off, such a solve ends by itself wit
 
 from __future__ import annotations
 
+import os
+import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -66,3 +68,17 @@ def test_the_watchdog_option_reaches_the_solver_and_its_default_passes_nothing(
     # On, the solver keeps its own default: a default run's options are what they were before.
     assert "watchdog_shortened_iter_trigger" not in options()
     assert "watchdog_shortened_iter_trigger" not in options(watchdog=True)
+
+
+def test_the_benchmark_compares_a_shipped_configuration_with_the_watchdog_on_and_off() -> None:
+    repo = Path(__file__).resolve().parents[1]
+    script = repo / "examples" / "benchmarks" / "new_plugin_to.py"
+    config = repo / "plugins" / "double_integrator.yaml"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), os.environ.get("PYTHONPATH", "")])}
+    args = [sys.executable, str(script), "--compare", str(config), "--count", "2", "--horizon", "20"]
+    done = subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].endswith("2 naive solves, H = 20, to.max_seconds=30; watchdog on | off")
+    assert sum(" | Solve_Succeeded " in line for line in lines) == 2  # the DI solves either way
+    assert lines[-1].startswith("same status 2/2, ")
