@@ -28,6 +28,7 @@ from cacto_cli.config import (
 )
 from cacto_cli.errors import ConfigError, InvalidArgument, RunDirExistsError, UserInputError, suggest
 from cacto_cli.files import DirectoryLock, check_writable, remove_stale_temporaries
+from cacto_cli.migrate.absent_keys import with_absent_keys
 from cacto_cli.migrate.layout import StoredLayout, earlier_hashes, read_layout, stored_form, write_layout
 from cacto_cli.run_hash import run_config_hash
 
@@ -136,7 +137,7 @@ class RunDir:
         if not config.is_file():
             raise UserInputError(f"{folder}: not a cacto run directory (no {CONFIG_FILE})")
         stored = read_yaml(config)
-        settings = resolve_settings(stored, str(config), notices=False)
+        settings = resolve_settings(with_absent_keys(stored), str(config), notices=False)
         return cls(folder, settings.to_dict(), settings, read_layout(folder, stored))
 
     @classmethod

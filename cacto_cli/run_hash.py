@@ -38,10 +38,10 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         "fallback": "naive",
         "warm_start_limit": 10.0,
         "hessian": "exact",
-        # On by default since it was introduced; it changes only solves that stop at once at a
-        # naive guess that is not a minimum, so existing runs keep their hashes and cache keys.
-        "stationary_retry": True,
-        # The solvers' own default (on) until it was introduced.
+        # Runs made before these keys existed never retried a stationary naive guess and solved
+        # with the solvers' watchdog on; a stored configuration without them reads so
+        # (cacto_cli/migrate/absent_keys.py).
+        "stationary_retry": False,
         "watchdog": True,
     },
     "training": {

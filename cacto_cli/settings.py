@@ -114,9 +114,10 @@ class TOSettings:
         in_range(1.0, 1e6),
     )
     watchdog: bool = setting(
-        True,
-        "the solver's watchdog: after 10 shortened steps in a row, up to 3 full steps taken unchecked; "
-        "false turns it off, see [Solves that never return](#solves-that-never-return)",
+        False,
+        "the solver's watchdog: after 10 shortened steps in a row, up to 3 full steps taken unchecked "
+        "(fatrop's default; off here: such steps made solves that never return), see "
+        "[Solves that never return](#solves-that-never-return)",
     )
     stationary_retry: bool = setting(
         True,

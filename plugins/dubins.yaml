@@ -24,6 +24,9 @@ cost:
   c_prime: 0.1
   scale: 1.0e-5
 to:
+  # fatrop's watchdog on, as when this config's published results were made (the default is off:
+  # docs/robust-to.md, "Solves that never return").
+  watchdog: true
   solver: fatrop               # structure-exploiting interior point; ipopt (MUMPS) is the alternative
   tol: 1.0e-6
   max_iter: 1000

@@ -27,6 +27,9 @@ cost:
   c_prime: 0.1
   scale: 1.0e-5
 to:
+  # fatrop's watchdog on, as when this config's published results were made (the default is off:
+  # docs/robust-to.md, "Solves that never return").
+  watchdog: true
   solver: fatrop
   tol: 1.0e-6
   # The URDF's 200 N·m as bounds of the NLP: the cost's (u/u_max)^10 penalty is ~1e-5 per node at

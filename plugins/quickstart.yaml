@@ -7,6 +7,9 @@ task:
 cost:
   name: reach_avoid
 to:
+  # fatrop's watchdog on, as when this config's published results were made (the default is off:
+  # docs/robust-to.md, "Solves that never return").
+  watchdog: true
   max_iter: 300
 training:
   e_update: 20

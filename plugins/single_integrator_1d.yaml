@@ -18,6 +18,9 @@ cost:
   w_u: 0.1
   scale: 1.0
 to:
+  # fatrop's watchdog on, as when this config's published results were made (the default is off:
+  # docs/robust-to.md, "Solves that never return").
+  watchdog: true
   tol: 1.0e-8
   max_iter: 500
 training:

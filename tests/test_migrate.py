@@ -197,3 +197,18 @@ def test_cache_keys_leave_baseline_to_keys_out_and_find_earlier_entries(tmp_path
     stored = json.loads(next((run.cache_dir / "line").glob("naive-*.json")).read_text())["key"]
     assert stored == forms[1]  # what the release wrote
     assert earlier_keys(key, {**grid_to, "codegen": "true"}) == [{**key, "to": {**known, "codegen": "true"}}]
+
+
+def test_keys_a_stored_configuration_lacks_read_as_what_the_run_did(tmp_path: Path) -> None:
+    # The release run predates to.stationary_retry (on by default now) and to.watchdog (off by
+    # default now): it must go on computing as it did, not take today's defaults.
+    stored = read_yaml(RELEASE / "config.yaml")
+    assert "stationary_retry" not in stored["to"] and "watchdog" not in stored["to"]
+    old = RunDir.open(copy_release(tmp_path)).settings.to
+    assert old.stationary_retry is False and old.watchdog is True
+    fresh = load_config(REPO / "examples" / "plugin-pendulum" / "pendulum.yaml").settings.to
+    assert fresh.stationary_retry is True and fresh.watchdog is False
+    # A run written today stores both, and reads them back as written.
+    run = RunDir.create(tmp_path / "new", load_config(REPO / "plugins" / "quickstart.yaml").settings)
+    assert read_yaml(run.config_path)["to"]["watchdog"] is True  # pinned by the shipped config
+    assert RunDir.open(run.path).settings.to.watchdog is True

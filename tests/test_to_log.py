@@ -247,6 +247,7 @@ def test_a_new_plugins_real_failures_are_each_logged(tmp_path: Path, monkeypatch
         "training.checkpoint_every=50",
         "training.tracking=none",
         "to.max_seconds=3",
+        "to.watchdog=true",  # the solvers' default, with which one of its solves never returns
         *SMALL_NETS,
     ]
     try:

@@ -57,7 +57,7 @@ def test_the_acrobots_never_returning_solve_ends_by_itself_with_the_watchdog_off
 
 
 @pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
-def test_the_watchdog_option_reaches_the_solver_and_its_default_passes_nothing(
+def test_the_watchdog_is_off_by_default_and_on_passes_nothing(
     acrobot: OptimalControlProblem, solver: str
 ) -> None:
     def options(**to: object) -> dict[str, object]:
@@ -65,8 +65,8 @@ def test_the_watchdog_option_reaches_the_solver_and_its_default_passes_nothing(
         return built[solver]
 
     assert options(watchdog=False)["watchdog_shortened_iter_trigger"] == 0
-    # On, the solver keeps its own default: a default run's options are what they were before.
-    assert "watchdog_shortened_iter_trigger" not in options()
+    assert options()["watchdog_shortened_iter_trigger"] == 0  # off unless a config turns it on
+    # On, the solver keeps its own default: the options of runs made before the setting existed.
     assert "watchdog_shortened_iter_trigger" not in options(watchdog=True)
 
 
