@@ -68,6 +68,8 @@ EVALUATION_TO_KEYS = (
     "warm_start_limit",
     "stationary_retry",
     "watchdog",
+    "max_violation_factor",
+    "rollout_retry",
 )
 
 

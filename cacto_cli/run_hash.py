@@ -43,6 +43,9 @@ HASH_BASELINE: dict[str, dict[str, Any]] = {
         # (cacto_cli/migrate/absent_keys.py).
         "stationary_retry": False,
         "watchdog": True,
+        # The solvers' own theta_max_fact, and off: what every run computed before they existed.
+        "max_violation_factor": 1e4,
+        "rollout_retry": False,
     },
     "training": {
         "e_update": 200,

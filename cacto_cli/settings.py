@@ -119,6 +119,19 @@ class TOSettings:
         "(fatrop's default; off here: such steps made solves that never return), see "
         "[Solves that never return](#solves-that-never-return)",
     )
+    max_violation_factor: float = setting(
+        1e4,
+        "the solver accepts no iterate whose dynamics violation exceeds this multiple of max(1, the "
+        "warm start's violation) (theta_max_fact of fatrop and IPOPT); see "
+        "[Robot solves](#robot-solves)",
+        in_range(1.0, 1e10),
+        "1e+04",
+    )
+    rollout_retry: bool = setting(
+        False,
+        "a naive-warm-started solve that failed is solved again from the zero-control rollout of "
+        "the dynamics, the result kept when it succeeds; see [Robot solves](#robot-solves)",
+    )
     stationary_retry: bool = setting(
         True,
         "a naive-warm-started solve that stops after 0 or 1 iterations is solved again from slightly "

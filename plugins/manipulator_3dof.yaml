@@ -46,6 +46,11 @@ to:
   # 11 rad/s, 14× the sampling box's π/4; docs/results.md): at the default 10× a policy that
   # imitates them is taken for diverged. 40× (31 rad/s, 8,000 N·m) still catches blow-ups.
   warm_start_limit: 40.0
+  # fatrop's filter otherwise accepts iterates 1e4 times as infeasible as the naive guess: on the
+  # arm a few steps then reach torques 50x the limits and the line search fails (fatrop flag 4).
+  max_violation_factor: 10.0
+  # A naive solve that still fails is solved again from the zero-control rollout (a feasible guess).
+  rollout_retry: true
 training:
   # The reference's schedule (200 episodes per iteration, 17 iterations, 380,000 updates) would take
   # most of a day here; this keeps its step sizes and scales the run to about 20 minutes.

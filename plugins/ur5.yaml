@@ -36,6 +36,11 @@ to:
   codegen: auto
   # Without a C compiler a solve runs interpreted, up to a minute or more on a loaded 2-core machine.
   max_seconds: 600.0
+  # fatrop's filter otherwise accepts iterates 1e4 times as infeasible as the naive guess: on the
+  # arm a few steps then reach torques 50x the limits and the line search fails (fatrop flag 4).
+  max_violation_factor: 10.0
+  # A naive solve that still fails is solved again from the zero-control rollout (a feasible guess).
+  rollout_retry: true
 training:
   # Every episode starts at t = 0, so each worker builds one solver (one per horizon length).
   full_horizon_fraction: 1.0

@@ -34,6 +34,7 @@ from cacto_cli.problem import OptimalControlProblem, rollout_naive
 from cacto_cli.settings import TOSettings, to_settings
 from cacto_cli.to.bounded import call_bounded, fork_available, in_bounded_worker
 from cacto_cli.to.nlp import StageFunctions, build_nlpsol, solver_options
+from cacto_cli.to.rollout_retry import wants_rollout_retry, zero_control_rollout
 from cacto_cli.to.solver_cache import SolverCache, resident_bytes
 from cacto_cli.to.stationary import improves, perturbed_controls, stopped_at_start
 
@@ -79,6 +80,8 @@ class SolveResult:
     # its cost lower than the stationary point's.
     stationary_check: bool = False
     stationary_retry: bool = False
+    # The naive solve failed and its retry from the zero-control rollout (``to.rollout_retry``) succeeded.
+    rollout_retry: bool = False
 
 
 @dataclass
@@ -249,7 +252,22 @@ class TrajectoryOptimizer:
         naive = warm_states is None and warm_controls is None and lam_g0 is None
         if naive and self._stationary(result):
             result = self._retry_perturbed(x_init, horizon, result)
+        timed_out = result.status == TIMEOUT_STATUS
+        if wants_rollout_retry(self.options.rollout_retry, naive, result.success, timed_out):
+            result = self._retry_rollout(x_init, horizon, result)
         return result
+
+    def _retry_rollout(self, x_init: np.ndarray, horizon: int, first: SolveResult) -> SolveResult:
+        """A solve from the zero-control rollout, kept when it succeeds (else ``first`` is)."""
+        guess = zero_control_rollout(self.problem, x_init, horizon)
+        if guess is None:
+            return first
+        retry = self._solve_from(x_init, horizon, self._warm_vector(x_init, horizon, *guess), None)
+        kept = retry if retry.success else first
+        kept.rollout_retry = retry.success
+        kept.wall_time = first.wall_time + retry.wall_time  # what the problem cost, both solves
+        kept.build_time = first.build_time
+        return kept
 
     def _stationary(self, result: SolveResult) -> bool:
         """Whether a naive-warm-started result stopped where it started (and the retry is on)."""

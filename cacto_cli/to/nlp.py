@@ -19,6 +19,10 @@ from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.settings import TOSettings
 from cacto_cli.to import codegen
 
+# IPOPT's and fatrop's own theta_max_fact: passed only when to.max_violation_factor differs, so the
+# default builds the very solver it always did.
+DEFAULT_VIOLATION_FACTOR = 1e4
+
 
 def solver_options(
     problem: OptimalControlProblem, opts: TOSettings, h: int, warm_multipliers: bool, expand: bool
@@ -47,6 +51,8 @@ def solver_options(
             settings["ipopt"]["hessian_approximation"] = "limited-memory"
         elif opts.hessian == "gauss-newton":
             settings["hess_lag"] = cost_hessian(problem, h)
+        if opts.max_violation_factor != DEFAULT_VIOLATION_FACTOR:
+            settings["ipopt"]["theta_max_fact"] = opts.max_violation_factor
     else:
         if opts.hessian != "exact":  # also checked when a configuration is loaded
             raise UserInputError(f"to.hessian: {opts.hessian} needs to.solver: ipopt (got fatrop)")
@@ -65,6 +71,8 @@ def solver_options(
             # iterate (controls ~1e5 x control_max) the next search direction's inertia correction,
             # which fatrop does not bound (IPOPT stops at max_hessian_perturbation), never returned.
             settings["fatrop"]["watchdog_shortened_iter_trigger"] = 0
+        if opts.max_violation_factor != DEFAULT_VIOLATION_FACTOR:
+            settings["fatrop"]["theta_max_fact"] = opts.max_violation_factor
     return settings
 
 
