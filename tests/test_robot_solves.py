@@ -143,3 +143,21 @@ def test_no_retry(
     result = optimizer.solve(x0, H, None, controls)
     assert len(recorder.guesses) == 1
     assert not result.success and not result.rollout_retry
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_both_solvers_take_the_violation_factor(di: LoadedConfig, solver: str) -> None:
+    """The option's name is one the solver knows (an unknown one fails the build) and a linear
+    problem's optimum does not depend on it."""
+    problem = _problem(di)
+    x0 = X0[: problem.n]
+    costs = []
+    for factor in (1e4, 10.0):
+        optimizer = TrajectoryOptimizer(
+            problem, {**di.data["to"], "solver": solver, "max_violation_factor": factor}
+        )
+        optimizer.fork_guard = False
+        result = optimizer.solve(x0, H)
+        assert result.success, result.status
+        costs.append(result.total_cost)
+    assert costs[1] == pytest.approx(costs[0], rel=1e-6)
