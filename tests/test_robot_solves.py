@@ -161,3 +161,26 @@ def test_both_solvers_take_the_violation_factor(di: LoadedConfig, solver: str) -
         assert result.success, result.status
         costs.append(result.total_cost)
     assert costs[1] == pytest.approx(costs[0], rel=1e-6)
+
+
+def test_a_phase_counts_the_arms_rescued_solve() -> None:
+    """The 3-DOF arm's first seeded state (the trainer's draw) fails from the naive guess with the
+    solvers' own filter bound (fatrop's line search fails); the rollout's retry solves it, in a TO
+    worker as in-process, and the phase counts it."""
+    from cacto_cli.to.runner import OCPTask, TOPool
+
+    pytest.importorskip("pinocchio")
+    overrides = ["to.codegen=false", "to.max_violation_factor=10000", "to.rollout_retry=false"]
+    arm = load_config(REPO / "plugins/manipulator_3dof.yaml", overrides)
+    system = arm.system
+    x0 = np.random.default_rng(0).uniform(system.sampling_low, system.sampling_high, (1, system.n))[0]
+    plain = TrajectoryOptimizer(_problem(arm), arm.data["to"])
+    first = plain.solve(x0, system.horizon)
+    assert not first.success and not first.rollout_retry
+    arm = load_config(REPO / "plugins/manipulator_3dof.yaml", [*overrides[:2], "to.rollout_retry=true"])
+    with TOPool(arm.problem_spec, 1, progress="off") as pool:
+        (result,) = pool.solve_all([OCPTask(x0, system.horizon)])
+        stats = pool.last_phase
+    assert result.success and result.rollout_retry, result.status
+    assert np.all(np.abs(result.controls) <= np.asarray(system.control_max) * (1 + 1e-6))  # to the tolerance
+    assert stats.rollout_retries == 1 and stats.solved == 1

@@ -39,6 +39,7 @@ class SolvedPhase:
     # What the executor returned, before the strategies' review (what the measured limits measure).
     pool_results: list[SolveResult] = field(default_factory=list)
     stationary_retries: int = 0  # naive guesses that were stationary and a perturbed retry kept
+    rollout_retries: int = 0  # failed naive solves that the zero-control rollout's retry solved
 
 
 @dataclass(frozen=True)
@@ -142,6 +143,7 @@ def solve_phase(ctx: PhaseContext, fallback: bool) -> SolvedPhase:
         reviewed=reviewed,
         pool_results=pool_results,
         stationary_retries=phase.stationary_retries,
+        rollout_retries=phase.rollout_retries,
     )
 
 
@@ -193,6 +195,8 @@ def phase_row(solved: SolvedPhase, stored: StoredPhase) -> dict[str, Any]:
     """The TO-phase fields of the iteration's metrics row."""
     # Only where it happened, so that the rows of runs without any stay as they were.
     retries = {"to_stationary_retries": solved.stationary_retries} if solved.stationary_retries else {}
+    if solved.rollout_retries:
+        retries["to_rollout_retries"] = solved.rollout_retries
     return {
         "to_failures_iteration": stored.failures,
         "to_fallbacks": solved.fallbacks,

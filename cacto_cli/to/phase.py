@@ -82,6 +82,8 @@ class PhaseBook:
         self.results[job.index] = result
         if result.stationary_retry:
             stats.stationary_retries += 1
+        if result.rollout_retry:
+            stats.rollout_retries += 1
         if result.success:
             stats.solved += 1
             stats.iterations += result.iterations

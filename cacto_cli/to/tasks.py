@@ -79,6 +79,7 @@ class PhaseStats:
     timeouts: int = 0  # solves ended at to.max_seconds (first attempts and fallbacks)
     diverged_warm_starts: int = 0
     stationary_retries: int = 0  # results solved again from a perturbed naive guess, the retry kept
+    rollout_retries: int = 0  # failed naive solves solved from the zero-control rollout (to.rollout_retry)
     worker_deaths: int = 0
     with_solver_output: int = 0  # solves that printed something (warnings, NaN reports)
     # plugin function -> [solves, first task, its diagnosis]
