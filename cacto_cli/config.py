@@ -24,6 +24,7 @@ from cacto_cli.building import PluginLookup, build_cost, build_regions, build_sy
 from cacto_cli.contracts import Cost, Region, System
 from cacto_cli.errors import ConfigError, UserInputError, brief
 from cacto_cli.files import atomic_write_text
+from cacto_cli.migrate.absent_keys import with_absent_keys
 from cacto_cli.migrate.layout import StoredLayout
 from cacto_cli.migrate.task_keys import move_task_keys, override_target
 from cacto_cli.plugins import get_registry, suggest
@@ -424,8 +425,10 @@ def load_resolved(
     source: str = "<resolved config>",
     layout: StoredLayout | None = None,
 ) -> LoadedConfig:
-    """Rebuild a configuration already resolved (e.g. the copy stored in a run directory)."""
-    return build_problem_parts(resolve_settings(resolved, source, notices=False), source, None, layout)
+    """Rebuild a configuration already resolved (e.g. the copy stored in a run directory); keys it
+    lacks, written before they existed, read as what that run did (:mod:`cacto_cli.migrate.absent_keys`)."""
+    settings = resolve_settings(with_absent_keys(resolved), source, notices=False)
+    return build_problem_parts(settings, source, None, layout)
 
 
 def dump_config(resolved: Mapping[str, Any], path: str | Path) -> None:

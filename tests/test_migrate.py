@@ -17,6 +17,7 @@ from cacto_cli import run_hash
 from cacto_cli.app import app
 from cacto_cli.config import load_config, read_yaml
 from cacto_cli.learning.checkpoint import load_checkpoint
+from cacto_cli.migrate.absent_keys import changed_defaults
 from cacto_cli.migrate.hashes import RELEASE_1_KEYS, release_1_hash
 from cacto_cli.migrate.layout import LAYOUT_FILE, LAYOUT_VERSION
 from cacto_cli.run_dir import RunDir, run_config_hash
@@ -206,6 +207,9 @@ def test_keys_a_stored_configuration_lacks_read_as_what_the_run_did(tmp_path: Pa
     assert "stationary_retry" not in stored["to"] and "watchdog" not in stored["to"]
     old = RunDir.open(copy_release(tmp_path)).settings.to
     assert old.stationary_retry is False and old.watchdog is True
+    # The only defaults that differ from what runs did before their keys existed (a new entry here
+    # is a behaviour change for new runs: say so in the CHANGELOG).
+    assert changed_defaults() == {("to", "stationary_retry"): False, ("to", "watchdog"): True}
     fresh = load_config(REPO / "examples" / "plugin-pendulum" / "pendulum.yaml").settings.to
     assert fresh.stationary_retry is True and fresh.watchdog is False
     # A run written today stores both, and reads them back as written.

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from cacto_cli.app import app
 from cacto_cli.config import load_config, load_resolved, read_yaml, resolve_settings
 from cacto_cli.errors import UserInputError
+from cacto_cli.migrate.absent_keys import changed_defaults
 from cacto_cli.run_dir import RunDir, run_config_hash
 from cacto_cli.settings import (
     SCHEMA,
@@ -61,7 +62,7 @@ def test_typed_sections_match_the_stored_form() -> None:
     assert isinstance(settings.training, TrainingSettings) and settings.training.k_s == 0.0
     assert settings.networks.actor_hidden == (8, 4)  # a tuple in memory ...
     assert loaded.data["networks"]["actor_hidden"] == [8, 4]  # ... a list when stored
-    assert settings.to == TOSettings()
+    assert settings.to == TOSettings(watchdog=True)  # the shipped configs pin fatrop's watchdog on
     assert Settings.from_dict(loaded.data) == settings
     assert settings.system.name == "dubins" and settings.task.horizon == 500
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -125,6 +126,9 @@ def test_a_shipped_config_resolves_as_before(name: str) -> None:
     for section, values in CHANGED_SINCE_V1.get(name, {}).items():
         assert all(resolved[section][key] != value for key, value in values.items())
         resolved[section].update(values)
+    # Keys added since with a default that is not what the stored run did: it reads them so.
+    for (section, key), baseline in changed_defaults().items():
+        resolved[section][key] = baseline
     stored = read_yaml(RESOLVED_V1 / f"{name}.yaml")
     assert resolved == load_resolved(stored).data
     assert run_config_hash(resolved) == run_config_hash(load_resolved(stored).data)

@@ -31,6 +31,7 @@ from cacto_cli.contracts import Dynamics, SystemPlugin
 from cacto_cli.evaluation.cache import GridCache, cache_key
 from cacto_cli.evaluation.grid import GridSpec
 from cacto_cli.learning.checkpoint import load_checkpoint
+from cacto_cli.migrate.absent_keys import changed_defaults
 from cacto_cli.run_dir import RunDir, run_config_hash
 
 REPO = Path(__file__).resolve().parents[1]
@@ -161,6 +162,11 @@ def test_a_study_treats_an_old_run_and_its_new_config_as_one(tmp_path: Path) -> 
     wanted = load_config(PLUGINS / "single_integrator_1d.yaml", ["task.horizon=30", *V1_RUN_SETTINGS])
     wanted_data = {**wanted.data, "training": {**wanted.data["training"], "seed": 3}}
     assert run.config_hash == run_config_hash(wanted_data)
+    # Keys added since with a default that is not what the old run did: it reads them as it ran
+    # (they are resumable, so the hashes above agree anyway).
+    for (section, key), baseline in changed_defaults().items():
+        assert run.resolved[section][key] == baseline
+        wanted_data[section] = {**wanted_data[section], key: baseline}
     for section in ("system", "task", "cost", "to", "training", "networks", "evaluation"):
         assert run.resolved[section] == wanted_data[section], section
 

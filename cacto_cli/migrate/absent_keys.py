@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from cacto_cli.run_hash import HASH_BASELINE
-from cacto_cli.settings import SCHEMA
+from cacto_cli.settings import SCHEMA, fields_of
 
 
 def with_absent_keys(stored: Mapping[str, Any]) -> dict[str, Any]:
@@ -31,3 +31,16 @@ def with_absent_keys(stored: Mapping[str, Any]) -> dict[str, Any]:
             for key, value in baselines.items():
                 options.setdefault(key, copy.deepcopy(value))
     return filled
+
+
+def changed_defaults() -> dict[tuple[str, str], Any]:
+    """The framework keys whose default today is not what an earlier run did, with that baseline:
+    where a run made before the key existed and a new run of the same file differ."""
+    changed: dict[tuple[str, str], Any] = {}
+    for section, baselines in HASH_BASELINE.items():
+        if section in SCHEMA:
+            fields = fields_of(section)
+            for key, value in baselines.items():
+                if key in fields and fields[key].default != value:
+                    changed[(section, key)] = value
+    return changed
