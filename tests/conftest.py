@@ -37,3 +37,25 @@ def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Callable
     yield lambda fault: monkeypatch.setenv("CACTO_TEST_TO_FAULT", fault)
     plugins.clear_registry_cache()
     sys.modules.pop("to_faults_plugin", None)
+
+
+@pytest.fixture
+def pendulum_plugin(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[Path]:
+    """The example pendulum plugin of this repository (not an installed copy) registered; yields
+    its configuration file."""
+    repo = Path(__file__).resolve().parents[1]
+    monkeypatch.syspath_prepend(str(repo / "examples" / "plugin-pendulum"))
+    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:  # an installed copy
+        monkeypatch.delitem(sys.modules, name)
+    root = write_distribution(
+        tmp_path / "pendulum-dist",
+        None,
+        dist="cacto_pendulum",
+        module="x",
+        entry_name="pendulum",
+        entry_value="cacto_pendulum.plugin",
+    )
+    monkeypatch.syspath_prepend(str(root))
+    plugins.clear_registry_cache()
+    yield repo / "examples" / "plugin-pendulum" / "pendulum.yaml"
+    plugins.clear_registry_cache()

@@ -8,15 +8,11 @@ not a minimum (a saddle of the NLP).
 
 from __future__ import annotations
 
-import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fake_plugins import write_distribution
 
-from cacto_cli import plugins
 from cacto_cli.config import LoadedConfig, load_config
 from cacto_cli.problem import OptimalControlProblem
 from cacto_cli.to.engine import TrajectoryOptimizer
@@ -30,27 +26,9 @@ HANGING = np.array([0.0, 0.0])
 
 
 @pytest.fixture
-def pendulum(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[LoadedConfig]:
-    """The example pendulum plugin from this repository (not an installed copy), goal hanging down."""
-    monkeypatch.syspath_prepend(str(REPO / "examples" / "plugin-pendulum"))
-    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:
-        monkeypatch.delitem(sys.modules, name)
-    root = write_distribution(
-        tmp_path / "dist",
-        None,
-        dist="cacto_pendulum",
-        module="x",
-        entry_name="pendulum",
-        entry_value="cacto_pendulum.plugin",
-    )
-    monkeypatch.syspath_prepend(str(root))
-    plugins.clear_registry_cache()
-    try:
-        yield load_config(
-            REPO / "examples/plugin-pendulum/pendulum.yaml", [f"task.horizon={H}", "cost.goal=[0.0, -1.0]"]
-        )
-    finally:
-        plugins.clear_registry_cache()
+def pendulum(pendulum_plugin: Path) -> LoadedConfig:
+    """The example pendulum, goal hanging down."""
+    return load_config(pendulum_plugin, [f"task.horizon={H}", "cost.goal=[0.0, -1.0]"])
 
 
 def _optimizer(loaded: LoadedConfig, retry: bool) -> TrajectoryOptimizer:

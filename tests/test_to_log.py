@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import pytest
 from fake_plugins import ACROBOT_SOURCE, write_distribution
-from tiny_runs import SMALL_NETS, TINY_TOY
+from tiny_runs import TINY_ACROBOT, TINY_TOY
 from typer.testing import CliRunner
 
 from cacto_cli import plugins
@@ -240,15 +240,9 @@ def test_a_new_plugins_real_failures_are_each_logged(tmp_path: Path, monkeypatch
     config.write_text("system:\n  name: acrobot\ncost:\n  name: tip_up\n")
     run = tmp_path / "run"
     overrides = [
-        "training.e_update=20",
-        "training.updates_per_iteration=[50, 50]",
-        "training.max_updates=100",
-        "training.batch_size=32",
-        "training.checkpoint_every=50",
-        "training.tracking=none",
+        *TINY_ACROBOT,
         "to.max_seconds=3",
         "to.watchdog=true",  # the solvers' default, with which one of its solves never returns
-        *SMALL_NETS,
     ]
     try:
         start_training(config, run, seed=6, overrides=overrides, reporter=Reporter(quiet=True))

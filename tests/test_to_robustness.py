@@ -89,30 +89,12 @@ def test_warm_start_of_1e7_falls_back_to_naive_on_a_shipped_system(di) -> None:
     assert "beyond 10× the sampling box" in without.message and math.isnan(without.total_cost)
 
 
-def test_warm_start_of_1e7_falls_back_on_a_plugin_system(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.syspath_prepend(str(REPO / "examples" / "plugin-pendulum"))
-    for name in [m for m in sys.modules if m.startswith("cacto_pendulum")]:  # an installed copy
-        monkeypatch.delitem(sys.modules, name)
-    root = write_distribution(
-        tmp_path,
-        None,
-        dist="cacto_pendulum",
-        module="x",
-        entry_name="pendulum",
-        entry_value="cacto_pendulum.plugin",
-    )
-    monkeypatch.syspath_prepend(str(root))
-    plugins.clear_registry_cache()
-    try:
-        loaded = load_config(REPO / "examples/plugin-pendulum/pendulum.yaml", ["task.horizon=30"])
-        x0 = np.array([0.5, 0.0])
-        task = OCPTask(x0, 30, np.full((31, 2), 1e7), np.full((30, 1), 1e7))
-        with TOPool(loaded.problem_spec, 1, progress="off") as pool:
-            (result,) = pool.solve_all([task], fallback=True)
-    finally:
-        plugins.clear_registry_cache()
+def test_warm_start_of_1e7_falls_back_on_a_plugin_system(pendulum_plugin: Path) -> None:
+    loaded = load_config(pendulum_plugin, ["task.horizon=30"])
+    x0 = np.array([0.5, 0.0])
+    task = OCPTask(x0, 30, np.full((31, 2), 1e7), np.full((30, 1), 1e7))
+    with TOPool(loaded.problem_spec, 1, progress="off") as pool:
+        (result,) = pool.solve_all([task], fallback=True)
     assert result.success and result.fallback and result.first_status == DIVERGED_STATUS
 
 

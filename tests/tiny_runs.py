@@ -35,3 +35,14 @@ ONE_ITERATION = [
     "training.tracking=none",
     *SMALL_NETS,
 ]
+# The acrobot of fake_plugins.ACROBOT_SOURCE, as tests/test_to_log.py and
+# examples/benchmarks/new_plugin_to.py train it: two iterations of 20 episodes and 50 updates.
+TINY_ACROBOT = [
+    "training.e_update=20",
+    "training.updates_per_iteration=[50, 50]",
+    "training.max_updates=100",
+    "training.batch_size=32",
+    "training.checkpoint_every=50",
+    "training.tracking=none",
+    *SMALL_NETS,
+]

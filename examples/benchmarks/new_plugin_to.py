@@ -38,20 +38,11 @@ VARIANTS = {"watchdog on (before)": "true", "watchdog off (after)": "false"}
 
 
 def tiny_overrides(max_seconds: float) -> list[str]:
-    """tests/test_to_log.py's tiny acrobot training."""
-    return [
-        "training.e_update=20",
-        "training.updates_per_iteration=[50, 50]",
-        "training.max_updates=100",
-        "training.batch_size=32",
-        "training.checkpoint_every=50",
-        "training.tracking=none",
-        "networks.critic_hidden=[16, 16]",
-        "networks.actor_hidden=[16, 16]",
-        "executor.workers=1",
-        "training.compile=false",
-        f"to.max_seconds={max_seconds:g}",
-    ]
+    """tests/test_to_log.py's tiny acrobot training (tests/tiny_runs.py), with this time limit."""
+    sys.path.insert(0, str(REPO / "tests"))
+    from tiny_runs import TINY_ACROBOT
+
+    return [*TINY_ACROBOT, f"to.max_seconds={max_seconds:g}"]
 
 
 def install_acrobot(root: Path) -> Path:
