@@ -25,11 +25,20 @@ PLUGINS = Path(__file__).resolve().parents[1] / "plugins"
 ARM_HORIZON = 100
 
 
+# The arm's solver settings before its config took hard bounds, compiled functions and robust
+# solves: the slow solves these tests need to cut short, and builds fast enough for a 0.5 s limit.
+ARM_AS_BEFORE = [
+    f"task.horizon={ARM_HORIZON}",
+    "to.control_bounds=penalty",
+    "to.codegen=false",
+    "to.max_violation_factor=10000",
+    "to.rollout_retry=false",
+]
+
+
 @pytest.fixture(scope="module")
 def arm() -> tuple:
-    # Penalty bounds and interpreted functions: the slow solve these tests need to cut short.
-    overrides = [f"task.horizon={ARM_HORIZON}", "to.control_bounds=penalty", "to.codegen=false"]
-    loaded = load_config(PLUGINS / "manipulator_3dof.yaml", overrides)
+    loaded = load_config(PLUGINS / "manipulator_3dof.yaml", ARM_AS_BEFORE)
     return loaded, OptimalControlProblem(loaded.system, loaded.cost)
 
 
@@ -77,8 +86,7 @@ def test_pool_counts_a_solver_stopped_timeout(arm: tuple) -> None:
     # IPOPT stops itself at the limit inside the worker: a timeout result, counted, the worker kept.
     _, problem = arm
     spec = load_config(
-        PLUGINS / "manipulator_3dof.yaml",
-        [f"task.horizon={ARM_HORIZON}", "to.solver=ipopt", "to.max_seconds=0.5"],
+        PLUGINS / "manipulator_3dof.yaml", [*ARM_AS_BEFORE, "to.solver=ipopt", "to.max_seconds=0.5"]
     ).problem_spec
     tasks = [OCPTask(_hard_state(problem), ARM_HORIZON), OCPTask(np.full(problem.n, 0.1), 5)]
     with TOPool(spec, 1, progress="off") as pool:
